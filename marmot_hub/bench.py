@@ -1,0 +1,45 @@
+"""`marmot bench ...`: micro-benchmarks printed as JSON (speed is measured here, never in tests)."""
+
+from __future__ import annotations
+
+import tempfile
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+
+def _rate(count: int, fn) -> float:
+    start = time.perf_counter()
+    fn()
+    return round(count / (time.perf_counter() - start), 1)
+
+
+def bench_sim(frames: int = 3000) -> dict:
+    """Render, corruption and end-to-end recording throughput on one core."""
+    from marmot_hub.datasets import EpisodeWriter
+    from marmot_hub.sim.corruptions import CORRUPTIONS, corrupt
+    from marmot_hub.sim.drivers import Expert
+    from marmot_hub.sim.episode import STATE_NAMES, Scenario, build_world, run_episode
+
+    cv2.setNumThreads(1)
+    circuit, renderer = build_world(Scenario("circuit-1"))
+    rng = np.random.default_rng(0)
+    poses = [circuit.pose_at(s) for s in np.linspace(0, circuit.length, frames, endpoint=False)]
+    renderer.render(poses[0], rng)
+    result = {"render_fps": _rate(frames, lambda: [renderer.render(p, rng) for p in poses])}
+    images = [renderer.render(p, rng) for p in poses[::15]]
+    result["corruption_fps"] = {
+        kind: _rate(len(images), lambda kind=kind: [corrupt(im, kind, 3, rng) for im in images]) for kind in CORRUPTIONS
+    }
+    scenario = Scenario("circuit-1", laps=1.0)
+    episode = run_episode(scenario, Expert(), seed=0)
+    result["episode_fps"] = _rate(episode.num_frames, lambda: run_episode(scenario, Expert(), seed=0))
+    with tempfile.TemporaryDirectory() as tmp:
+        def record():
+            with EpisodeWriter(Path(tmp) / "bench", "marmot/bench", STATE_NAMES) as writer:
+                writer.add_episode(run_episode(scenario, Expert(), seed=0).frames, {"group": "bench"}, "bench")
+        result["record_fps"] = _rate(episode.num_frames, record)
+    result["frames_per_episode"] = episode.num_frames
+    return result

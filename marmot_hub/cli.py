@@ -1,0 +1,122 @@
+"""The `marmot` command: thin argument parsing over the library; user errors exit 2 in one line."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from pathlib import Path
+
+from marmot_hub.errors import MarmotError
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # one line instead of usage + message
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
+def _writable_dir(out: Path) -> Path:
+    """Create out (and parents) or fail with one line naming it."""
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        probe = out / ".marmot-write-test"
+        probe.touch()
+        probe.unlink()
+    except OSError as exc:
+        raise MarmotError(f"{out}: output folder is not writable ({exc.strerror})") from None
+    return out
+
+
+def cmd_record(args):
+    from marmot_hub.record import load_preset, record_training
+
+    preset = load_preset(args.preset)
+    paths = record_training(preset, _writable_dir(args.out), args.seed, overwrite=args.overwrite, resume=args.resume)
+    for path in paths:
+        print(path)
+
+
+def cmd_drive(args):
+    from marmot_hub.sim.circuits import get_circuit
+    from marmot_hub.sim.drivers import Expert
+    from marmot_hub.sim.environment import EnvironmentalAnomaly
+    from marmot_hub.sim.episode import Scenario, parse_anomaly, run_episode, summary
+
+    get_circuit(args.circuit)  # validates the name
+    if args.model != "expert":
+        raise MarmotError(f"--model {args.model!r}: only 'expert' can drive in this version")
+    anomalies = [parse_anomaly(a) for a in args.anomaly]
+    scenario = Scenario(
+        args.circuit, reverse=args.reverse, laps=args.laps,
+        corruption=next((a for a in anomalies if not isinstance(a, EnvironmentalAnomaly)), None),
+        environment=tuple(a for a in anomalies if isinstance(a, EnvironmentalAnomaly)),
+    )
+    result = summary(run_episode(scenario, Expert(), args.seed))
+    print(json.dumps(result) if args.json else "\n".join(f"{k}: {v}" for k, v in result.items()))
+
+
+def cmd_benchmark(args):
+    from marmot_hub.pipeline import run_benchmark
+
+    run_benchmark(args.preset, _writable_dir(args.out), args.seed)
+
+
+def cmd_bench(args):
+    from marmot_hub import bench
+
+    result = {"sim": bench.bench_sim}[args.what]()
+    print(json.dumps(result, indent=None if args.json else 2))
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="marmot", description="MarMot benchmark and hub for runtime monitors of DNN-driven vehicles")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    p = sub.add_parser("record", help="record expert-driven training datasets into RUN/datasets")
+    p.add_argument("--preset", required=True, help="preset name (datasets/<name>.yaml) or a YAML path")
+    p.add_argument("--out", required=True, type=Path, help="run folder")
+    p.add_argument("--seed", type=int, default=0)
+    mode = p.add_mutually_exclusive_group()
+    mode.add_argument("--overwrite", action="store_true", help="replace existing datasets")
+    mode.add_argument("--resume", action="store_true", help="continue an interrupted recording")
+    p.set_defaults(func=cmd_record)
+
+    p = sub.add_parser("drive", help="one closed-loop drive")
+    p.add_argument("--model", required=True, help="model folder, or 'expert'")
+    p.add_argument("--circuit", required=True)
+    p.add_argument("--laps", type=float, default=1.0)
+    p.add_argument("--reverse", action="store_true", help="drive the circuit clockwise")
+    p.add_argument("--anomaly", action="append", default=[], metavar="KIND:SEVERITY",
+                   help="corruption:severity (from frame 200) or environmental[:intensity[:position[:side]]]")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_drive)
+
+    p = sub.add_parser("benchmark", help="run every stage of the benchmark (cached)")
+    p.add_argument("--preset", required=True)
+    p.add_argument("--out", required=True, type=Path)
+    p.add_argument("--seed", type=int, default=0)
+    p.set_defaults(func=cmd_benchmark)
+
+    p = sub.add_parser("bench", help="micro-benchmarks, printed as JSON")
+    p.add_argument("what", choices=["sim"])
+    p.add_argument("--json", action="store_true", help="one compact JSON object")
+    p.set_defaults(func=cmd_bench)
+    return parser
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        args.func(args)
+    except (MarmotError, FileExistsError, FileNotFoundError, NotADirectoryError, PermissionError) as exc:
+        if os.environ.get("MARMOT_DEBUG"):
+            raise
+        print(f"marmot {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,10 @@
+"""Errors a user can cause (bad names, bad files): the CLI prints them as one line and exits 2."""
+
+
+class MarmotError(Exception):
+    """A problem with the user's input, stated in one line."""
+
+
+def unknown(what: str, name: object, choices) -> MarmotError:
+    """One-line error for a name that is not among the valid choices."""
+    return MarmotError(f"unknown {what} {name!r}; valid: {', '.join(map(str, choices))}")

@@ -1,0 +1,47 @@
+"""`marmot benchmark`: every stage in order, each cached by a marker written when it completes."""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from pathlib import Path
+
+from marmot_hub.record import load_preset, record_training
+
+STAGES_DIR = ".stages"
+
+
+def _done(out: Path, stage: str) -> bool:
+    return (out / STAGES_DIR / f"{stage}.json").is_file()
+
+
+def _mark(out: Path, stage: str, info: dict) -> None:
+    """Atomically note that a stage finished (what it produced, how long it took)."""
+    folder = out / STAGES_DIR
+    folder.mkdir(parents=True, exist_ok=True)
+    tmp = folder / f".{stage}.json.tmp"
+    tmp.write_text(json.dumps(info, indent=2))
+    os.replace(tmp, folder / f"{stage}.json")
+
+
+def run_benchmark(preset_name: str, out: Path, seed: int = 0) -> dict:
+    """Run the stages that are not done yet; a stage cut off halfway resumes where it stopped."""
+    preset = load_preset(preset_name)
+    stages = {
+        "record": lambda: {"datasets": [str(p) for p in record_training(preset, out, seed, resume=True)]},
+    }
+    summary = {}
+    for stage, run in stages.items():
+        if _done(out, stage):
+            summary[stage] = "cached"
+            continue
+        start = time.perf_counter()
+        info = run()
+        info["seconds"] = round(time.perf_counter() - start, 1)
+        _mark(out, stage, info)
+        summary[stage] = f"{info['seconds']} s"
+    for stage, state in summary.items():
+        print(f"{stage:>10}: {state}")
+    print("later stages (train, evaluation recordings, score, evaluate) are not part of this version yet")
+    return summary

@@ -1,0 +1,100 @@
+"""Who drives: an expert that knows the road (pure pursuit), or any model from frame to command.
+
+A driver returns two commands per frame: the one recorded as the label and the one executed.
+They differ only for the perturbed expert, which drifts off the centre now and then the way a
+remote-control driver does and is labelled with the expert's correction, so that training data
+also covers off-centre states and their recoveries.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable, Protocol
+
+import numpy as np
+
+from marmot_hub.sim.circuits import SPACING, Circuit
+from marmot_hub.sim.vehicle import RoverConfig
+
+
+class Driver(Protocol):
+    def reset(self, circuit: Circuit, rng: np.random.Generator) -> None: ...
+
+    def act(self, frame: np.ndarray, pose: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(label, executed) commands, each float32 (linear, angular)."""
+
+
+@dataclass(frozen=True)
+class ExpertConfig:
+    """Pure pursuit on the centre line, slowing for the sharpest curvature just ahead."""
+
+    lookahead: float = 0.35  # m
+    cruise: float = 0.36  # m/s on straights
+    slow_down: float = 0.4  # speed divided by 1 + slow_down * |curvature| ahead (1/m)
+    preview: float = 0.6  # m of road ahead whose curvature sets the speed
+    perturb_rate: float = 0.0  # perturbations started per second (0: a clean expert)
+    perturb_angular: tuple[float, float] = (0.4, 1.0)  # rad/s added to the executed steering
+    perturb_seconds: tuple[float, float] = (0.5, 1.5)
+    perturb_max_offset: float = 0.22  # m; a perturbation ends once the rover is this far off centre
+
+
+class Expert:
+    """The expert driver; with perturb_rate > 0 it also injects seeded steering perturbations."""
+
+    def __init__(self, config: ExpertConfig = ExpertConfig(), rover: RoverConfig = RoverConfig()):
+        self.config, self.rover = config, rover
+
+    def reset(self, circuit: Circuit, rng: np.random.Generator) -> None:
+        self.circuit, self.rng = circuit, rng
+        self._offset, self._left = 0.0, 0
+
+    def command(self, pose: np.ndarray) -> np.ndarray:
+        """The expert's (linear, angular) at pose."""
+        c, cfg = self.circuit, self.config
+        s, lateral = c.locate(pose[:2])
+        n = len(c.centre)
+        i = int(round(s / SPACING))
+        target = c.centre[(i + int(cfg.lookahead / SPACING)) % n]
+        dx, dy = target - pose[:2]
+        cos, sin = np.cos(pose[2]), np.sin(pose[2])
+        fwd, left = cos * dx + sin * dy, -sin * dx + cos * dy
+        curvature = 2 * left / max(fwd * fwd + left * left, 1e-6)
+        ahead = np.abs(c.curvature[(i + np.arange(int(cfg.preview / SPACING))) % n]).max()
+        linear = cfg.cruise / (1 + cfg.slow_down * ahead)
+        angular = linear * curvature
+        if abs(angular) > self.rover.max_angular:  # keep the arc, slow down
+            linear *= self.rover.max_angular / abs(angular)
+            angular = np.sign(angular) * self.rover.max_angular
+        return np.array(self.rover.clip(linear, angular), np.float32)
+
+    def act(self, frame, pose):
+        label = self.command(pose)
+        executed = label.copy()
+        cfg = self.config
+        if cfg.perturb_rate > 0:
+            if self._left == 0 and self.rng.random() < cfg.perturb_rate * 0.1:
+                self._offset = self.rng.choice([-1, 1]) * self.rng.uniform(*cfg.perturb_angular)
+                self._left = int(self.rng.uniform(*cfg.perturb_seconds) * 10)
+            if self._left > 0:
+                if abs(self.circuit.locate(pose[:2])[1]) > cfg.perturb_max_offset:
+                    self._left = 0
+                else:
+                    self._left -= 1
+                    executed[1] = np.float32(self.rover.clip(executed[0], executed[1] + self._offset)[1])
+        return label, executed
+
+
+class ModelDriver:
+    """Drives with any callable from an RGB frame (120, 160, 3) uint8 to (linear, angular)."""
+
+    def __init__(self, model: Callable[[np.ndarray], np.ndarray], rover: RoverConfig = RoverConfig()):
+        self.model, self.rover = model, rover
+
+    def reset(self, circuit: Circuit, rng: np.random.Generator) -> None:
+        pass
+
+    def act(self, frame, pose):
+        out = np.asarray(self.model(frame), np.float32).reshape(2)
+        if not np.isfinite(out).all():
+            raise ValueError(f"driving model returned a non-finite command {out.tolist()}")
+        return out, np.array(self.rover.clip(*out), np.float32)

@@ -1,0 +1,158 @@
+"""One closed-loop drive: render, (corrupt), let the driver act, move, check out-of-bounds.
+
+Everything random in an episode (exposure, sensor noise, wheel slip, the expert's
+perturbations, corruption noise) comes from one seeded generator, so a seed fixes the frames.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+
+from marmot_hub.errors import MarmotError
+from marmot_hub.sim.circuits import CIRCUITS, Circuit, get_circuit
+from marmot_hub.sim.corruptions import CORRUPTIONS, corrupt, num_severities
+from marmot_hub.sim.drivers import Driver
+from marmot_hub.sim.environment import ENVIRONMENTAL, EnvironmentalAnomaly, parse_environmental
+from marmot_hub.sim.render import CameraConfig, Floor, Renderer
+from marmot_hub.sim.vehicle import DT, RoverConfig, is_out_of_bounds, step
+
+STATE_NAMES = ["x", "y", "yaw", "lap_progress", "lateral_offset", "heading_error", "linear_executed", "angular_executed"]
+EXTERNAL_ONSET_FRAME = 200  # external filter anomalies start after 20 s (paper §4.2)
+
+
+@dataclass(frozen=True)
+class Corruption:
+    """An image corruption applied to every frame from onset_frame on."""
+
+    kind: str
+    severity: int
+    onset_frame: int = EXTERNAL_ONSET_FRAME
+
+    def __post_init__(self):
+        if self.kind not in CORRUPTIONS:
+            raise MarmotError(f"unknown corruption {self.kind!r}; valid: {', '.join(CORRUPTIONS)}")
+        if not 0 <= self.severity < num_severities(self.kind):
+            raise MarmotError(f"corruption {self.kind}: severity {self.severity} out of range 0..{num_severities(self.kind) - 1}")
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """Where and how long to drive, from which start, under which anomalies."""
+
+    circuit: str
+    reverse: bool = False
+    laps: float = 1.0
+    start: float = 0.0  # lap fraction
+    start_lateral: float = 0.0  # m, left +
+    start_heading: float = 0.0  # rad
+    corruption: Corruption | None = None
+    environment: tuple[EnvironmentalAnomaly, ...] = ()
+    max_seconds: float = 90.0  # per lap; a drive that neither finishes nor leaves the road stops here
+    frames_after_oob: int = 5
+
+
+@dataclass
+class Episode:
+    frames: dict[str, np.ndarray]  # image (T,120,160,3) uint8, state (T,S), action (T,2), anomaly (T,), oob (T,)
+    oob_frame: int | None
+    onset_frame: int | None
+    laps_completed: int
+
+    @property
+    def num_frames(self) -> int:
+        return len(self.frames["action"])
+
+
+@lru_cache(maxsize=8)
+def _base_floor(circuit: str) -> Floor:
+    """The lab floor of a circuit is the same in every episode."""
+    return Floor(get_circuit(circuit), seed=1000 + CIRCUITS[circuit].seed)
+
+
+def build_world(scenario: Scenario, camera: CameraConfig = CameraConfig()) -> tuple[Circuit, Renderer]:
+    """The circuit in the driving direction and a renderer of its floor with the anomalies in place."""
+    circuit = get_circuit(scenario.circuit)
+    if scenario.reverse:
+        circuit = circuit.reversed()
+    base = _base_floor(scenario.circuit)
+    if not scenario.environment:
+        return circuit, Renderer(base, camera=camera)
+    floor = base.copy()
+    boxes = sum((a.apply(circuit, floor) for a in scenario.environment), ())
+    return circuit, Renderer(floor, boxes, camera)
+
+
+def _in_range(s: float, rng_: tuple[float, float], length: float) -> bool:
+    return (s - rng_[0]) % length <= rng_[1] - rng_[0]
+
+
+def run_episode(scenario: Scenario, driver: Driver, seed: int, rover: RoverConfig = RoverConfig()) -> Episode:
+    """Drive until the laps are done, a few frames after out-of-bounds, or time runs out."""
+    circuit, renderer = build_world(scenario)
+    rng = np.random.default_rng(seed)
+    driver.reset(circuit, rng)
+    pose = circuit.pose_at(scenario.start * circuit.length, scenario.start_lateral, scenario.start_heading)
+    exposure = 1.0 + 0.04 * rng.standard_normal()
+    ranges = [a.active_range(circuit) for a in scenario.environment]
+    max_frames = int(scenario.max_seconds * scenario.laps / DT)
+    s_prev, progress = circuit.locate(pose[:2])[0], 0.0
+    out = {k: [] for k in ("image", "state", "action", "anomaly", "oob")}
+    oob_frame = onset = None
+    executed = np.zeros(2, np.float32)
+    for t in range(max_frames):
+        s, lateral = circuit.locate(pose[:2])
+        progress += (s - s_prev + circuit.length / 2) % circuit.length - circuit.length / 2
+        s_prev = s
+        if progress >= scenario.laps * circuit.length and oob_frame is None:
+            break
+        frame = renderer.render(pose, rng, exposure)
+        active = any(_in_range(s, r, circuit.length) for r in ranges)
+        c = scenario.corruption
+        if c is not None and t >= c.onset_frame:
+            frame, active = corrupt(frame, c.kind, c.severity, rng), True
+        if active and onset is None:
+            onset = t
+        oob = is_out_of_bounds(circuit, pose, rover)
+        if oob and oob_frame is None:
+            oob_frame = t
+        label, executed = driver.act(frame, pose)
+        heading_error = (pose[2] - circuit.frame_at(s)[1] + np.pi) % (2 * np.pi) - np.pi
+        out["image"].append(frame)
+        out["state"].append([pose[0], pose[1], pose[2], progress / circuit.length, lateral, heading_error, executed[0], executed[1]])
+        out["action"].append(label)
+        out["anomaly"].append(active)
+        out["oob"].append(oob)
+        if oob_frame is not None and t - oob_frame >= scenario.frames_after_oob:
+            break
+        slip = 1 + rover.slip * rng.standard_normal(2)
+        pose = step(pose, executed[0] * slip[0], executed[1] * slip[1])
+    frames = {
+        "image": np.stack(out["image"]),
+        "state": np.asarray(out["state"], np.float32),
+        "action": np.asarray(out["action"], np.float32),
+        "anomaly": np.asarray(out["anomaly"], bool),
+        "oob": np.asarray(out["oob"], bool),
+    }
+    return Episode(frames, oob_frame, onset, int(max(progress, 0.0) // circuit.length))
+
+
+def parse_anomaly(text: str) -> Corruption | EnvironmentalAnomaly:
+    """`KIND:SEVERITY` for a corruption (severity 0..5), `KIND[:INTENSITY[:POSITION[:SIDE]]]` for the world."""
+    kind, _, rest = text.partition(":")
+    if kind in ENVIRONMENTAL:
+        return parse_environmental(text)
+    if kind not in CORRUPTIONS:
+        raise MarmotError(f"unknown anomaly {kind!r}; valid: {', '.join(CORRUPTIONS + ENVIRONMENTAL)}")
+    try:
+        return Corruption(kind, int(rest))
+    except ValueError:
+        raise MarmotError(f"anomaly {text!r}: expected {kind}:SEVERITY with an integer severity") from None
+
+
+def summary(episode: Episode) -> dict:
+    """What `marmot drive --json` prints."""
+    return {"frames": episode.num_frames, "laps_completed": episode.laps_completed,
+            "oob": episode.oob_frame is not None, "oob_frame": episode.oob_frame, "onset_frame": episode.onset_frame}
