@@ -37,6 +37,9 @@ def bench_sim(frames: int = 3000) -> dict:
     episode = run_episode(scenario, Expert(), seed=0)
     result["episode_fps"] = _rate(episode.num_frames, lambda: run_episode(scenario, Expert(), seed=0))
     with tempfile.TemporaryDirectory() as tmp:
+        with EpisodeWriter(Path(tmp) / "warm", "marmot/warm", STATE_NAMES) as writer:  # imports lerobot once
+            writer.add_episode({k: v[:2] for k, v in episode.frames.items()}, {}, "warm")
+
         def record():
             with EpisodeWriter(Path(tmp) / "bench", "marmot/bench", STATE_NAMES) as writer:
                 writer.add_episode(run_episode(scenario, Expert(), seed=0).frames, {"group": "bench"}, "bench")

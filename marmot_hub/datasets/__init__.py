@@ -1,0 +1,14 @@
+"""Recorded driving episodes as LeRobot v3 datasets (SPEC §6)."""
+from marmot_hub.datasets.recording import (
+    ANNOTATIONS,
+    FPS,
+    IMAGE_SHAPE,
+    EpisodeWriter,
+    completed_episodes,
+    episode_features,
+    load_dataset,
+    read_episodes,
+)
+
+__all__ = ["ANNOTATIONS", "FPS", "IMAGE_SHAPE", "EpisodeWriter", "completed_episodes", "episode_features",
+           "load_dataset", "read_episodes"]

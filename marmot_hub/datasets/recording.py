@@ -1,0 +1,282 @@
+"""Driving episodes as LeRobot v3 datasets: lossless PNG frames in parquet, crash-safe appends.
+
+lerobot 0.6 keeps its parquet writers open until `finalize()` but rewrites meta/info.json at every
+`save_episode()`, so a process that dies mid-recording leaves footer-less parquet files and counts
+that do not match: the folder no longer loads. So each episode gets its own resume -> save ->
+finalize cycle and is then committed to meta/marmot_episodes.json, which holds the annotations and
+a copy of lerobot's rewritten metadata as of that commit. A resume rolls a dead append back to it.
+"""
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import json
+import os
+import shutil
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pyarrow.parquet as pq
+
+FPS = 10
+IMAGE_SHAPE = (120, 160, 3)
+ANNOTATIONS = "meta/marmot_episodes.json"
+_IMAGE_THREADS = 2  # PNG-encoding threads: 1.4x faster on 2 cores; more threads or processes add nothing
+_FIELDS = {"image": "observation.images.front", "state": "observation.state", "action": "action",
+           "anomaly": "anomaly", "oob": "oob"}
+
+
+def _lerobot():
+    """Imported on first use: lerobot pulls in torch, which read_episodes does not need."""
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+    return LeRobotDataset
+
+
+def episode_features(state_names: list[str]) -> dict:
+    """The explicit LeRobot feature dict of a recording (SPEC §6)."""
+    return {
+        "observation.images.front": {"dtype": "image", "shape": IMAGE_SHAPE,
+                                     "names": ["height", "width", "channel"]},
+        "observation.state": {"dtype": "float32", "shape": (len(state_names),), "names": list(state_names)},
+        "action": {"dtype": "float32", "shape": (2,), "names": ["linear", "angular"]},
+        "anomaly": {"dtype": "bool", "shape": (1,), "names": None},
+        "oob": {"dtype": "bool", "shape": (1,), "names": None},
+    }
+
+
+def _is_dataset(root: Path) -> bool:
+    return (root / "meta" / "info.json").is_file()
+
+
+def _read_doc(path: Path) -> dict:
+    file = Path(path) / ANNOTATIONS
+    try:
+        doc = json.loads(file.read_text())
+    except FileNotFoundError:
+        raise FileNotFoundError(f"{file}: no episode annotations (not a marmot_hub recording?)") from None
+    except (OSError, ValueError) as e:
+        raise ValueError(f"{file}: corrupt annotations file ({e})") from None
+    eps = doc.get("episodes") if isinstance(doc, dict) else None
+    if not (isinstance(eps, list) and isinstance(doc.get("repo_id"), str)
+            and all(isinstance(e, dict) and isinstance(e.get("episode_index"), int) for e in eps)):
+        raise ValueError(f"{file}: corrupt annotations file (needs 'repo_id' and 'episodes' with 'episode_index')")
+    return doc
+
+
+def read_episodes(path: Path) -> list[dict]:
+    """The per-episode annotations of a recorded dataset folder, sorted by episode_index."""
+    return sorted(_read_doc(path)["episodes"], key=lambda e: e["episode_index"])
+
+
+def completed_episodes(path: Path) -> int:
+    """Committed episodes of a folder, 0 where there is no dataset yet: where a resumed recording goes on."""
+    return len(_read_doc(path)["episodes"]) if _is_dataset(Path(path)) else 0
+
+
+def load_dataset(path: Path):
+    """The folder as a LeRobotDataset. A folder a crash left half-written is refused, as lerobot
+    would try to download it from the Hub instead."""
+    path = Path(path)
+    doc = _read_doc(path)
+    committed = len(doc["episodes"])
+    if _meta_state(path)["info"]["total_episodes"] != committed or _stray_files(path, committed):
+        raise ValueError(f"{path}: holds an unfinished episode (writer crashed?); "
+                         "reopen it with EpisodeWriter(..., resume=True) to repair it")
+    return _lerobot()(doc["repo_id"], root=path, video_backend="pyav")
+
+
+def _stray_files(root: Path, committed: int) -> list[Path]:
+    """Parquet files holding none of the first `committed` episodes: what a dead append left behind."""
+    data_path, keep, stray = _meta_state(root)["info"]["data_path"], set(), []
+    for f in sorted(root.glob("meta/episodes/*/*.parquet")):
+        try:
+            t = pq.read_table(f, columns=["episode_index", "data/chunk_index", "data/file_index"]).to_pydict()
+        except Exception:  # a footer-less file of a dead writer, whatever pyarrow calls the error
+            t = None
+        if t and max(t["episode_index"]) < committed:
+            keep |= {data_path.format(chunk_index=c, file_index=i) for c, i in zip(t["data/chunk_index"],
+                                                                                   t["data/file_index"])}
+        else:
+            stray.append(f)
+    return stray + [f for f in sorted(root.glob("data/*/*.parquet")) if f.relative_to(root).as_posix() not in keep]
+
+
+def _meta_state(root: Path) -> dict:
+    """lerobot's metadata files that every episode rewrites."""
+    meta = root / "meta"
+    return {"info": json.loads((meta / "info.json").read_text()),
+            "stats": json.loads((meta / "stats.json").read_text()) if (meta / "stats.json").exists() else None,
+            "tasks": pd.read_parquet(meta / "tasks.parquet").sort_values("task_index").index.tolist()
+            if (meta / "tasks.parquet").exists() else []}
+
+
+def _checkpoint(root: Path) -> dict:
+    """The metadata as of a commit. lerobot orders stats.json by iterating a set, which differs
+    between processes, so it is rewritten here in feature order."""
+    from lerobot.utils.io_utils import write_json
+    state = _meta_state(root)
+    if state["stats"] is not None:
+        order = {key: i for i, key in enumerate(state["info"]["features"])}
+        state["stats"] = {k: state["stats"][k]
+                          for k in sorted(state["stats"], key=lambda k: (order.get(k, -1), k))}
+        write_json(state["stats"], root / "meta" / "stats.json")
+    return state
+
+
+def _rollback(root: Path, doc: dict) -> None:
+    """Bring the folder back to its last commit; changes nothing in a cleanly written folder."""
+    from lerobot.datasets.io_utils import write_tasks
+    from lerobot.utils.io_utils import write_json
+    ckpt, meta = doc.get("checkpoint"), root / "meta"
+    if not isinstance(ckpt, dict) or {"info", "stats", "tasks"} - set(ckpt):
+        raise ValueError(f"{root / ANNOTATIONS}: corrupt annotations file (no checkpoint to resume from)")
+    for f in [*_stray_files(root, len(doc["episodes"])), root / (ANNOTATIONS + ".tmp")]:
+        f.unlink(missing_ok=True)
+    shutil.rmtree(root / "images", ignore_errors=True)
+    if _meta_state(root) != ckpt:
+        write_json(ckpt["info"], meta / "info.json")
+        (meta / "stats.json").unlink(missing_ok=True)
+        (meta / "tasks.parquet").unlink(missing_ok=True)
+        if ckpt["stats"] is not None:
+            write_json(ckpt["stats"], meta / "stats.json")
+        if ckpt["tasks"]:
+            write_tasks(pd.DataFrame({"task_index": range(len(ckpt["tasks"]))},
+                                     index=pd.Index(ckpt["tasks"], name="task")), root)
+    found = sum(pq.read_metadata(f).num_rows for f in root.glob("meta/episodes/*/*.parquet"))
+    if found != len(doc["episodes"]):
+        raise ValueError(f"{meta / 'episodes'}: holds {found} episodes but {ANNOTATIONS} "
+                         f"annotates {len(doc['episodes'])}")
+
+
+def _fsync(path: Path) -> None:
+    with open(path, "rb") as f:
+        os.fsync(f.fileno())
+
+
+def _np_scalar(o):
+    """Numpy scalars (a seed, a frame index) are welcome in annotations."""
+    if isinstance(o, np.generic):
+        return o.item()
+    raise TypeError(f"{type(o).__name__} {o!r} is not JSON-serialisable")
+
+
+def _commit(root: Path, doc: dict) -> None:
+    """Atomic: a reader (or a crash) sees the old annotations or the new ones, never half a file."""
+    tmp = root / (ANNOTATIONS + ".tmp")
+    tmp.write_text(json.dumps(doc, indent=1, default=_np_scalar))
+    _fsync(tmp)
+    os.replace(tmp, root / ANNOTATIONS)
+
+
+@contextlib.contextmanager
+def _datasets_tamed(digest: str):
+    """Works around two habits of `datasets` under lerobot. Each data parquet is stamped with a
+    fingerprint hashed from the in-memory table, which holds the absolute paths of lerobot's
+    temporary PNGs: the episode's content hash instead makes identical episodes byte-identical
+    wherever the folder lives. And each resume converts all of meta/episodes into a fresh Arrow
+    cache: in ~/.cache one per episode would pile up O(episodes^2) bytes, so a scratch folder is used."""
+    import datasets.arrow_dataset
+    import datasets.config
+    saved = datasets.arrow_dataset.generate_fingerprint, datasets.config.HF_DATASETS_CACHE
+    with tempfile.TemporaryDirectory(prefix="marmot-hf-cache-") as scratch:
+        datasets.arrow_dataset.generate_fingerprint = lambda dataset: digest
+        datasets.config.HF_DATASETS_CACHE = Path(scratch)
+        try:
+            yield
+        finally:
+            datasets.arrow_dataset.generate_fingerprint, datasets.config.HF_DATASETS_CACHE = saved
+
+
+def _validate(frames: dict, n_state: int) -> int:
+    """Number of frames; ValueError naming the first field that is missing or mis-shaped."""
+    if set(frames) != set(_FIELDS):
+        raise ValueError(f"frames: expected keys {sorted(_FIELDS)}, got {sorted(frames)}")
+    n = len(frames["image"]) if isinstance(frames["image"], np.ndarray) and frames["image"].ndim else 0
+    for name, dtype, shape in (("image", np.uint8, IMAGE_SHAPE), ("state", np.float32, (n_state,)),
+                               ("action", np.float32, (2,)), ("anomaly", np.bool_, ()), ("oob", np.bool_, ())):
+        a = frames[name]
+        if not isinstance(a, np.ndarray) or a.dtype != dtype or a.shape != (n, *shape) or n == 0:
+            got = f"{a.dtype} {a.shape}" if isinstance(a, np.ndarray) else type(a).__name__
+            raise ValueError(f"frames[{name!r}]: expected {np.dtype(dtype)} of shape {('T', *shape)} "
+                             f"with T = len(frames['image']) = {n} >= 1, got {got}")
+    return n
+
+
+class EpisodeWriter:
+    """Writes episodes to one dataset folder; context manager; safe to resume."""
+
+    def __init__(self, root: Path, repo_id: str, state_names: list[str], *, resume: bool = False,
+                 overwrite: bool = False):
+        """resume=True appends to the folder's dataset (creating it if missing); overwrite=True replaces it."""
+        if resume and overwrite:
+            raise ValueError("EpisodeWriter: resume and overwrite exclude each other")
+        self.root, self.repo_id, self.state_names = Path(root), repo_id, list(state_names)
+        self._closed = False
+        if self.root.exists() and not _is_dataset(self.root) and any(self.root.iterdir()):
+            raise FileExistsError(f"{self.root}: exists and is not a dataset; refusing to write into it")
+        if _is_dataset(self.root) and resume:
+            self._doc = _read_doc(self.root)
+            if (self._doc["repo_id"], self._doc.get("state_names")) != (repo_id, self.state_names):
+                raise ValueError(f"{self.root / ANNOTATIONS}: recorded as {self._doc['repo_id']!r} with state "
+                                 f"{self._doc.get('state_names')}, not {repo_id!r} with {self.state_names}")
+            _rollback(self.root, self._doc)
+            return
+        if _is_dataset(self.root) and not overwrite:
+            raise FileExistsError(f"{self.root}: dataset exists; pass resume=True or overwrite=True")
+        shutil.rmtree(self.root, ignore_errors=True)
+        _lerobot().create(repo_id, fps=FPS, features=episode_features(self.state_names), root=self.root,
+                          use_videos=False, video_backend="pyav").finalize()
+        self._doc = {"repo_id": repo_id, "state_names": self.state_names, "episodes": [],
+                     "checkpoint": _checkpoint(self.root)}
+        _commit(self.root, self._doc)
+
+    @property
+    def num_episodes(self) -> int:
+        """Committed episodes, including those found in the folder on resume."""
+        return len(self._doc["episodes"])
+
+    def add_episode(self, frames: dict[str, np.ndarray], annotation: dict, task: str) -> int:
+        """Write one episode, make it durable, then commit its annotation; returns its episode index."""
+        if self._closed:
+            raise RuntimeError(f"EpisodeWriter({self.root}) is closed")
+        n, entry = _validate(frames, len(self.state_names)), {**annotation, "episode_index": self.num_episodes}
+        try:
+            json.dumps(entry, default=_np_scalar)
+        except (TypeError, ValueError) as e:
+            raise ValueError(f"annotation: {e}") from None
+        digest = hashlib.sha256(f"{self.num_episodes}\0{task}".encode())
+        for name in _FIELDS:
+            digest.update(np.ascontiguousarray(frames[name]).data)
+        from lerobot.utils.utils import SuppressProgressBars
+        before = set(self.root.rglob("*.parquet"))
+        with _datasets_tamed(digest.hexdigest()[:16]), SuppressProgressBars():  # no "Map" bar per episode
+            ds = _lerobot().resume(self.repo_id, root=self.root, video_backend="pyav",
+                                   image_writer_threads=_IMAGE_THREADS)
+            try:
+                for t in range(n):
+                    ds.add_frame({**{key: frames[name][t] for name, key in _FIELDS.items()}, "task": task,
+                                  "anomaly": frames["anomaly"][t:t + 1], "oob": frames["oob"][t:t + 1]})
+                ds.save_episode()
+                ds.finalize()
+                for f in set(self.root.rglob("*.parquet")) - before:  # a resumed lerobot writes new files only
+                    _fsync(f)
+            except BaseException:
+                ds.finalize()
+                _rollback(self.root, self._doc)
+                raise
+        doc = {**self._doc, "episodes": [*self._doc["episodes"], entry], "checkpoint": _checkpoint(self.root)}
+        _commit(self.root, doc)
+        self._doc = doc
+        return entry["episode_index"]
+
+    def close(self) -> None:
+        """Stops further writes; idempotent. Each episode was finalized when added, so nothing is pending."""
+        self._closed = True
+
+    def __enter__(self) -> EpisodeWriter:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()

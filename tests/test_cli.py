@@ -1,0 +1,135 @@
+"""`marmot` on the command line: recording, determinism, resume, and one-line errors (exit 2)."""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from marmot_hub.cli import main
+from marmot_hub.datasets import read_episodes
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def marmot(*args, cwd=None):
+    """Run the real console entry point in a subprocess; returns (exit status, stdout, stderr)."""
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    proc = subprocess.run([sys.executable, "-m", "marmot_hub.cli", *args], capture_output=True, text=True, cwd=cwd, env=env)
+    return proc.returncode, proc.stdout, proc.stderr
+
+
+def error_line(stderr: str) -> str:
+    lines = [line for line in stderr.splitlines() if line.strip() and "torchcodec" not in line.lower()]
+    assert len(lines) == 1, stderr
+    return lines[0]
+
+
+@pytest.fixture(scope="module")
+def smoke_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("run")
+    assert main(["record", "--preset", "smoke", "--out", str(out), "--seed", "1"]) == 0
+    return out
+
+
+def test_record_smoke_gives_loadable_lerobot_datasets(smoke_run):
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    for name in ("training-train-1", "training-train-2"):
+        root = smoke_run / "datasets" / name
+        ds = LeRobotDataset(f"marmot/{name}", root=root)
+        assert ds.num_episodes >= 2 and ds.fps == 10
+        assert ds.features["observation.images.front"]["shape"] == (120, 160, 3)
+        assert ds.features["action"]["names"] == ["linear", "angular"]
+        assert {"anomaly", "oob", "observation.state"} <= set(ds.features)
+        item = ds[0]
+        assert tuple(item["observation.images.front"].shape) == (3, 120, 160)
+        episodes = read_episodes(root)
+        assert [e["episode_index"] for e in episodes] == list(range(ds.num_episodes))
+        assert all(e["group"] == "training" and e["oob_frame"] is None for e in episodes)
+        assert sum(e["num_frames"] for e in episodes) == ds.num_frames
+
+
+def parquet_bytes(run: Path) -> dict:
+    return {p.relative_to(run).as_posix(): p.read_bytes() for p in sorted(run.glob("datasets/*/data/**/*.parquet"))}
+
+
+def test_same_seed_identical_files_other_seed_different(smoke_run, tmp_path):
+    assert main(["record", "--preset", "smoke", "--out", str(tmp_path / "same"), "--seed", "1"]) == 0
+    assert main(["record", "--preset", "smoke", "--out", str(tmp_path / "other"), "--seed", "2"]) == 0
+    first, same, other = parquet_bytes(smoke_run), parquet_bytes(tmp_path / "same"), parquet_bytes(tmp_path / "other")
+    assert first and first == same
+    assert first.keys() == other.keys() and all(first[k] != other[k] for k in first)
+    for name in ("training-train-1", "training-train-2"):
+        assert read_episodes(smoke_run / "datasets" / name) == read_episodes(tmp_path / "same" / "datasets" / name)
+
+
+def test_existing_output_is_refused_unless_overwrite(smoke_run, tmp_path):
+    status, _, err = marmot("record", "--preset", "smoke", "--out", str(smoke_run))
+    assert status == 2 and "exists" in error_line(err)
+    out = tmp_path / "again"
+    assert main(["record", "--preset", "smoke", "--out", str(out), "--seed", "1"]) == 0
+    assert main(["record", "--preset", "smoke", "--out", str(out), "--seed", "1", "--overwrite"]) == 0
+    assert parquet_bytes(out) == parquet_bytes(smoke_run)
+
+
+def test_resume_completes_an_interrupted_recording(smoke_run, tmp_path):
+    """A recording cut off after one episode resumes to exactly the uninterrupted result."""
+    preset = tmp_path / "one.yaml"
+    text = (ROOT / "datasets" / "smoke.yaml").read_text()
+    preset.write_text(text.replace("episodes_per_circuit: 2", "episodes_per_circuit: 1"))
+    out = tmp_path / "cut"
+    assert main(["record", "--preset", str(preset), "--out", str(out), "--seed", "1"]) == 0
+    assert len(read_episodes(out / "datasets" / "training-train-1")) == 1
+    assert main(["record", "--preset", "smoke", "--out", str(out), "--seed", "1", "--resume"]) == 0
+    for name in ("training-train-1", "training-train-2"):
+        assert read_episodes(out / "datasets" / name) == read_episodes(smoke_run / "datasets" / name)
+
+
+def test_drive_expert_json():
+    status, out, _ = marmot("drive", "--model", "expert", "--circuit", "circuit-2", "--laps", "1", "--json")
+    result = json.loads(out)
+    assert status == 0 and result["laps_completed"] == 1 and result["oob"] is False and result["oob_frame"] is None
+
+
+@pytest.mark.parametrize("args, needle", [
+    (["record", "--preset", "nope", "--out", "{tmp}/x"], "unknown preset 'nope'"),
+    (["drive", "--model", "expert", "--circuit", "circuit-9"], "unknown circuit 'circuit-9'"),
+    (["drive", "--model", "expert", "--circuit", "circuit-1", "--anomaly", "smog:1"], "unknown anomaly 'smog'"),
+    (["drive", "--model", "expert", "--circuit", "circuit-1", "--anomaly", "fog:9"], "severity 9 out of range"),
+    (["record", "--preset", "{tmp}/bad.yaml", "--out", "{tmp}/y"], "unknown circuit 'moon'"),
+    (["record", "--preset", "smoke", "--out", "/proc/marmot-run"], "not writable"),
+    (["bench", "gpu"], "invalid choice"),
+])
+def test_bad_input_exits_2_with_one_line(tmp_path, args, needle):
+    (tmp_path / "bad.yaml").write_text("training:\n  circuits: [moon]\n")
+    status, _, err = marmot(*[a.format(tmp=tmp_path) for a in args])
+    assert status == 2
+    assert needle in error_line(err)
+
+
+def test_recorded_frames_replay_from_the_simulator(smoke_run):
+    """An episode's stored frames and labels are exactly what the simulator gives for its seed."""
+    from marmot_hub.datasets import load_dataset
+    from marmot_hub.record import episode_seed, load_preset, training_scenario
+    from marmot_hub.sim.drivers import Expert, ExpertConfig
+    from marmot_hub.sim.episode import run_episode
+
+    root = smoke_run / "datasets" / "training-train-2"
+    annotation = read_episodes(root)[1]
+    cfg = load_preset("smoke").training
+    seed = episode_seed(1, "training-train-2", 1)
+    assert annotation["seed"] == seed
+    scenario = training_scenario(cfg, "train-2", np.random.default_rng(seed), 1)
+    episode = run_episode(scenario, Expert(ExpertConfig(perturb_rate=cfg.perturb_rate)), seed=seed)
+    ds = load_dataset(root)
+    start = read_episodes(root)[0]["num_frames"]
+    assert episode.num_frames == annotation["num_frames"]
+    for t in (0, episode.num_frames // 2, episode.num_frames - 1):
+        item = ds[start + t]
+        image = (item["observation.images.front"].permute(1, 2, 0).numpy() * 255).round().astype(np.uint8)
+        assert np.array_equal(image, episode.frames["image"][t])
+        assert np.allclose(item["action"].numpy(), episode.frames["action"][t])

@@ -1,0 +1,187 @@
+"""Recordings round-trip losslessly through lerobot, resume after a crash, and are deterministic."""
+import json
+import os
+import subprocess
+import sys
+import textwrap
+
+import numpy as np
+import pytest
+
+from marmot_hub.datasets import (
+    ANNOTATIONS,
+    EpisodeWriter,
+    completed_episodes,
+    episode_features,
+    load_dataset,
+    read_episodes,
+)
+
+STATE = ["x", "y", "heading"]
+
+
+def make_frames(seed, n=15):
+    rng = np.random.default_rng(seed)
+    return {
+        "image": rng.integers(0, 256, (n, 120, 160, 3), dtype=np.uint8),
+        "state": rng.standard_normal((n, len(STATE))).astype(np.float32),
+        "action": rng.uniform(-2, 2, (n, 2)).astype(np.float32),
+        "anomaly": rng.random(n) < 0.5,
+        "oob": np.arange(n) >= n - 3,
+    }
+
+
+def annotation(seed):
+    return {"group": "nominal", "circuit": "circuit-1", "anomaly": None, "severity": None,
+            "onset_frame": None, "oob_frame": 12, "driver": "leorover-dnn", "seed": np.int64(seed)}
+
+
+def write(root, seeds, **kw):
+    with EpisodeWriter(root, "marmot/test", STATE, **kw) as w:
+        for s in seeds:
+            w.add_episode(make_frames(s), annotation(s), "drive one lap")
+    return w
+
+
+def assert_matches(ds, episodes):
+    """Every frame of every episode comes back bit-exact (images through PNG, lossless)."""
+    assert ds.num_episodes == len(episodes) and ds.fps == 10
+    assert len(ds) == sum(len(f["action"]) for f in episodes)
+    i = 0
+    for e, frames in enumerate(episodes):
+        for t in range(len(frames["action"])):
+            item = ds[i]
+            assert int(item["episode_index"]) == e and int(item["frame_index"]) == t
+            image = (item["observation.images.front"].numpy() * 255).round().astype(np.uint8).transpose(1, 2, 0)
+            np.testing.assert_array_equal(image, frames["image"][t])
+            np.testing.assert_array_equal(item["action"].numpy(), frames["action"][t])
+            np.testing.assert_array_equal(item["observation.state"].numpy(), frames["state"][t])
+            assert bool(item["anomaly"]) == frames["anomaly"][t] and bool(item["oob"]) == frames["oob"][t]
+            i += 1
+
+
+def test_features_declare_bool_flags_and_names():
+    f = episode_features(STATE)
+    assert f["observation.images.front"]["dtype"] == "image"
+    assert f["observation.state"]["names"] == STATE and f["action"]["names"] == ["linear", "angular"]
+    assert f["anomaly"]["dtype"] == f["oob"]["dtype"] == "bool"
+
+
+def test_round_trip_is_lossless_and_annotated(tmp_path):
+    root = tmp_path / "ds"
+    w = write(root, [1, 2])
+    assert w.num_episodes == 2
+    assert_matches(load_dataset(root), [make_frames(1), make_frames(2)])
+    eps = read_episodes(root)
+    assert [e["episode_index"] for e in eps] == [0, 1] and eps[0]["seed"] == 1 and eps[1]["oob_frame"] == 12
+    assert completed_episodes(root) == 2 and completed_episodes(tmp_path / "none") == 0
+    with pytest.raises(FileExistsError, match="ds"):
+        EpisodeWriter(root, "marmot/test", STATE)
+    assert write(root, [3], overwrite=True).num_episodes == 1
+
+
+def test_resume_appends(tmp_path):
+    root = tmp_path / "ds"
+    write(root, [1])
+    w = write(root, [2], resume=True)
+    assert w.num_episodes == 2 and len(read_episodes(root)) == 2
+    assert_matches(load_dataset(root), [make_frames(1), make_frames(2)])
+
+
+def run_python(code, returncode=0, **env):
+    """Run code in a fresh interpreter that can import these tests."""
+    path = [os.path.dirname(__file__), *sys.path]
+    script = (f"import os, sys\nfrom pathlib import Path\nsys.path[:0] = {path!r}\n"
+              f"from test_recording import *\n{textwrap.dedent(code)}")
+    proc = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                          env={**os.environ, **env})
+    assert proc.returncode == returncode, proc.stderr[-2000:]
+
+
+def test_crash_before_finalize_keeps_committed_episodes(tmp_path):
+    """The process dies after lerobot's save_episode, before finalize: parquet footers are missing."""
+    root = tmp_path / "ds"
+    run_python(f"""
+        from lerobot.datasets.lerobot_dataset import LeRobotDataset
+        w = EpisodeWriter({str(root)!r}, "marmot/test", STATE)
+        w.add_episode(make_frames(1), annotation(1), "drive one lap")
+        LeRobotDataset.finalize = lambda self: os._exit(3)
+        w.add_episode(make_frames(2), annotation(2), "drive one lap")
+    """, returncode=3)
+    assert json.loads((root / "meta/info.json").read_text())["total_episodes"] == 2  # lerobot counted it
+    assert completed_episodes(root) == 1
+    with pytest.raises(ValueError, match="resume=True"):
+        load_dataset(root)
+    w = write(root, [3], resume=True)
+    assert w.num_episodes == 2 and [e["seed"] for e in read_episodes(root)] == [1, 3]
+    assert_matches(load_dataset(root), [make_frames(1), make_frames(3)])
+
+
+def test_failure_inside_lerobot_rolls_back(tmp_path, monkeypatch):
+    from lerobot.datasets.dataset_metadata import LeRobotDatasetMetadata
+    root = tmp_path / "ds"
+    write(root, [1])
+    save = LeRobotDatasetMetadata.save_episode
+
+    def broken(self, *args, **kw):
+        save(self, *args, **kw)  # info.json and stats.json already count the episode
+        raise OSError("disk full")
+
+    monkeypatch.setattr(LeRobotDatasetMetadata, "save_episode", broken)
+    w = EpisodeWriter(root, "marmot/test", STATE, resume=True)
+    with pytest.raises(OSError, match="disk full"):
+        w.add_episode(make_frames(2), annotation(2), "another task")
+    ds = load_dataset(root)
+    assert_matches(ds, [make_frames(1)])
+    assert list(ds.meta.tasks.index) == ["drive one lap"] and ds.meta.total_tasks == 1
+
+
+def test_identical_input_gives_identical_files(tmp_path):
+    """Also across processes: lerobot's stats.json order follows string hashing (PYTHONHASHSEED)."""
+    write(tmp_path / "a", [1, 2])
+    run_python(f"write(Path({str(tmp_path / 'b')!r}), [1, 2])", PYTHONHASHSEED="12345")
+    files = sorted(p.relative_to(tmp_path / "a") for p in (tmp_path / "a").rglob("*") if p.is_file())
+    assert any(p.parts[0] == "data" for p in files) and any(p.as_posix() == ANNOTATIONS for p in files)
+    for p in files:
+        assert (tmp_path / "a" / p).read_bytes() == (tmp_path / "b" / p).read_bytes(), p
+
+
+@pytest.mark.parametrize("field, bad", [
+    ("image", np.zeros((15, 120, 160), np.uint8)),
+    ("image", np.zeros((15, 120, 160, 3), np.float32)),
+    ("state", np.zeros((15, 2), np.float32)),
+    ("action", np.zeros((14, 2), np.float32)),
+    ("anomaly", np.zeros(15, np.int64)),
+    ("oob", None),
+])
+def test_bad_frames_raise_one_line(tmp_path, field, bad):
+    w = EpisodeWriter(tmp_path / "ds", "marmot/test", STATE)
+    frames = make_frames(0)
+    if bad is None:
+        del frames[field]
+    else:
+        frames[field] = bad
+    with pytest.raises(ValueError, match=field) as err:
+        w.add_episode(frames, annotation(0), "drive one lap")
+    assert "\n" not in str(err.value) and w.num_episodes == 0
+
+
+def test_bad_annotation_and_foreign_folder(tmp_path):
+    w = EpisodeWriter(tmp_path / "ds", "marmot/test", STATE)
+    with pytest.raises(ValueError, match="annotation: .*object"):
+        w.add_episode(make_frames(0), {"driver": object()}, "drive one lap")
+    (tmp_path / "notes").mkdir()
+    (tmp_path / "notes" / "todo.txt").write_text("keep me")
+    for kw in ({}, {"overwrite": True}, {"resume": True}):
+        with pytest.raises(FileExistsError, match="not a dataset"):
+            EpisodeWriter(tmp_path / "notes", "marmot/test", STATE, **kw)
+    assert (tmp_path / "notes" / "todo.txt").exists()
+
+
+def test_corrupt_or_missing_annotations(tmp_path):
+    with pytest.raises(FileNotFoundError, match="marmot_episodes"):
+        read_episodes(tmp_path)
+    (tmp_path / "meta").mkdir()
+    (tmp_path / ANNOTATIONS).write_text("{not json")
+    with pytest.raises(ValueError, match="marmot_episodes"):
+        read_episodes(tmp_path)
