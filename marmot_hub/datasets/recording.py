@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+import datasets.utils
 import pyarrow.parquet as pq
 
 FPS = 10
@@ -179,7 +180,9 @@ def _datasets_tamed(digest: str):
     cache: in ~/.cache one per episode would pile up O(episodes^2) bytes, so a scratch folder is used."""
     import datasets.arrow_dataset
     import datasets.config
+
     saved = datasets.arrow_dataset.generate_fingerprint, datasets.config.HF_DATASETS_CACHE
+    bars = not datasets.utils.are_progress_bars_disabled()  # add_episode hides the per-episode "Map" bar
     with tempfile.TemporaryDirectory(prefix="marmot-hf-cache-") as scratch:
         datasets.arrow_dataset.generate_fingerprint = lambda dataset: digest
         datasets.config.HF_DATASETS_CACHE = Path(scratch)
@@ -187,6 +190,8 @@ def _datasets_tamed(digest: str):
             yield
         finally:
             datasets.arrow_dataset.generate_fingerprint, datasets.config.HF_DATASETS_CACHE = saved
+            if bars:
+                datasets.utils.enable_progress_bars()
 
 
 def _validate(frames: dict, n_state: int) -> int:
@@ -249,15 +254,15 @@ class EpisodeWriter:
         digest = hashlib.sha256(f"{self.num_episodes}\0{task}".encode())
         for name in _FIELDS:
             digest.update(np.ascontiguousarray(frames[name]).data)
-        from lerobot.utils.utils import SuppressProgressBars
         before = set(self.root.rglob("*.parquet"))
-        with _datasets_tamed(digest.hexdigest()[:16]), SuppressProgressBars():  # no "Map" bar per episode
+        with _datasets_tamed(digest.hexdigest()[:16]):
             ds = _lerobot().resume(self.repo_id, root=self.root, video_backend="pyav",
                                    image_writer_threads=_IMAGE_THREADS)
             try:
                 for t in range(n):
                     ds.add_frame({**{key: frames[name][t] for name, key in _FIELDS.items()}, "task": task,
                                   "anomaly": frames["anomaly"][t:t + 1], "oob": frames["oob"][t:t + 1]})
+                datasets.utils.disable_progress_bars()  # lerobot's resume switched them back on
                 ds.save_episode()
                 ds.finalize()
                 for f in set(self.root.rglob("*.parquet")) - before:  # a resumed lerobot writes new files only
