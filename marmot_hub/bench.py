@@ -46,3 +46,30 @@ def bench_sim(frames: int = 3000) -> dict:
         result["record_fps"] = _rate(episode.num_frames, record)
     result["frames_per_episode"] = episode.num_frames
     return result
+
+
+def bench_train(batches: int = 20) -> dict:
+    """Training images/s of every model family on synthetic inputs (the zoo's own loop settings)."""
+    import torch
+
+    from marmot_hub.models import LeoRoverConfig, LeoRoverNet, SelfOracleAutoencoder, SelfOracleConfig
+    from marmot_hub.training.trainer import FitConfig, bf16_supported, fit
+    from marmot_hub.training.zoo import autoencoder_loss, driving_loss
+
+    cfg = FitConfig()
+    rng = np.random.default_rng(0)
+    n = cfg.batch_size * batches
+    masks = torch.from_numpy((rng.random((n, 1, 120, 160)) < 0.06).astype(np.uint8))
+    labels = torch.from_numpy(rng.normal(0, 0.3, (n, 2)).astype(np.float32))
+    yuv = torch.from_numpy(rng.integers(0, 256, (n, 3, 80, 160), dtype=np.uint8))
+    families = {
+        "driving": (LeoRoverNet(LeoRoverConfig()), driving_loss, masks, labels),
+        "mcdropout": (LeoRoverNet(LeoRoverConfig(mc_dropout=True)), driving_loss, masks, labels),
+        **{f"selforacle-{k.lower()}": (SelfOracleAutoencoder(SelfOracleConfig(kind=k)), autoencoder_loss, yuv, None)
+           for k in ("SAE", "DAE", "CAE", "VAE")},
+    }
+    one_epoch = FitConfig(epochs=2, val_fraction=0.05, patience=99)
+    result = {"batch_size": cfg.batch_size, "bf16_autocast": bf16_supported(), "torch_threads": torch.get_num_threads()}
+    for name, (model, loss, x, y) in families.items():
+        result[f"{name}_images_per_s"] = round(fit(model, loss, x, y, one_epoch, 0, f"bench {name}").images_per_second, 1)
+    return result

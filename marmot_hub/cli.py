@@ -39,21 +39,35 @@ def cmd_record(args):
 
 def cmd_drive(args):
     from marmot_hub.sim.circuits import get_circuit
-    from marmot_hub.sim.drivers import Expert
+    from marmot_hub.sim.drivers import Expert, ModelDriver
     from marmot_hub.sim.environment import EnvironmentalAnomaly
     from marmot_hub.sim.episode import Scenario, parse_anomaly, run_episode, summary
 
     get_circuit(args.circuit)  # validates the name
-    if args.model != "expert":
-        raise MarmotError(f"--model {args.model!r}: only 'expert' can drive in this version")
     anomalies = [parse_anomaly(a) for a in args.anomaly]
+    if args.model == "expert":
+        driver = Expert()
+    else:
+        from marmot_hub.models import load_model
+
+        model = load_model(args.model)
+        if not hasattr(model, "linear_head"):
+            raise MarmotError(f"{args.model}: a {model.architecture} cannot drive; give a driving model folder")
+        driver = ModelDriver(lambda frame: model.predict(frame[None])[0])
     scenario = Scenario(
         args.circuit, reverse=args.reverse, laps=args.laps,
         corruption=next((a for a in anomalies if not isinstance(a, EnvironmentalAnomaly)), None),
         environment=tuple(a for a in anomalies if isinstance(a, EnvironmentalAnomaly)),
     )
-    result = summary(run_episode(scenario, Expert(), args.seed))
+    result = summary(run_episode(scenario, driver, args.seed))
     print(json.dumps(result) if args.json else "\n".join(f"{k}: {v}" for k, v in result.items()))
+
+
+def cmd_train(args):
+    from marmot_hub.training.zoo import train_zoo
+
+    index = train_zoo(args.preset, _writable_dir(args.out))
+    print(f"{len(index)} models in {args.out / 'models'} (index.json)")
 
 
 def cmd_benchmark(args):
@@ -65,7 +79,7 @@ def cmd_benchmark(args):
 def cmd_bench(args):
     from marmot_hub import bench
 
-    result = {"sim": bench.bench_sim}[args.what]()
+    result = {"sim": bench.bench_sim, "train": bench.bench_train}[args.what]()
     print(json.dumps(result, indent=None if args.json else 2))
 
 
@@ -81,6 +95,11 @@ def build_parser() -> argparse.ArgumentParser:
     mode.add_argument("--overwrite", action="store_true", help="replace existing datasets")
     mode.add_argument("--resume", action="store_true", help="continue an interrupted recording")
     p.set_defaults(func=cmd_record)
+
+    p = sub.add_parser("train", help="train the preset's model zoo from RUN/datasets into RUN/models")
+    p.add_argument("--preset", required=True, help="recipe section of training/*.yaml: smoke, quick or paper")
+    p.add_argument("--out", required=True, type=Path, help="run folder")
+    p.set_defaults(func=cmd_train)
 
     p = sub.add_parser("drive", help="one closed-loop drive")
     p.add_argument("--model", required=True, help="model folder, or 'expert'")
@@ -100,7 +119,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_benchmark)
 
     p = sub.add_parser("bench", help="micro-benchmarks, printed as JSON")
-    p.add_argument("what", choices=["sim"])
+    p.add_argument("what", choices=["sim", "train"])
     p.add_argument("--json", action="store_true", help="one compact JSON object")
     p.set_defaults(func=cmd_bench)
     return parser

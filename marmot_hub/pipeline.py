@@ -8,6 +8,7 @@ import time
 from pathlib import Path
 
 from marmot_hub.record import load_preset, record_training
+from marmot_hub.training.zoo import train_zoo
 
 STAGES_DIR = ".stages"
 
@@ -30,6 +31,7 @@ def run_benchmark(preset_name: str, out: Path, seed: int = 0) -> dict:
     preset = load_preset(preset_name)
     stages = {
         "record": lambda: {"datasets": [str(p) for p in record_training(preset, out, seed, resume=True)]},
+        "train": lambda: {"models": len(train_zoo(preset_name, out))},
     }
     summary = {}
     for stage, run in stages.items():
@@ -43,5 +45,5 @@ def run_benchmark(preset_name: str, out: Path, seed: int = 0) -> dict:
         summary[stage] = f"{info['seconds']} s"
     for stage, state in summary.items():
         print(f"{stage:>10}: {state}")
-    print("later stages (train, evaluation recordings, score, evaluate) are not part of this version yet")
+    print("later stages (evaluation recordings, score, evaluate) are not part of this version yet")
     return summary

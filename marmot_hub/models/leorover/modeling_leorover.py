@@ -1,0 +1,66 @@
+"""LeoRoverNet: five convolutions and two dense layers on the HSV tape mask, heads linear/angular.
+
+The model owns its preprocessing (RGB frame -> tape mask), so monitors and the simulator only
+ever hand it uint8 RGB frames, exactly what the rover's camera gives.
+"""
+
+
+import cv2
+import numpy as np
+import torch
+from torch import nn
+
+from marmot_hub.models.hub import MarmotModel
+from marmot_hub.models.leorover.configuration_leorover import LeoRoverConfig
+
+FRAME_SHAPE = (120, 160, 3)
+
+
+def check_frames(frames: np.ndarray) -> np.ndarray:
+    """uint8 RGB frames (N, 120, 160, 3), or a clear ValueError."""
+    frames = np.asarray(frames)
+    if frames.dtype != np.uint8 or frames.ndim != 4 or frames.shape[1:] != FRAME_SHAPE:
+        raise ValueError(f"frames: expected uint8 array of shape (N, 120, 160, 3), got {frames.dtype} {frames.shape}")
+    return frames
+
+
+class LeoRoverNet(MarmotModel):
+    architecture = "leorover-net"
+
+    def __init__(self, config: LeoRoverConfig):
+        super().__init__()
+        self.config = config
+        conv_drop = config.dropout if config.mc_dropout else 0.0
+        layers, channels = [], 1
+        for out, kernel, stride in ((24, 5, 2), (32, 5, 2), (64, 5, 2), (64, 3, 2), (64, 3, 1)):
+            layers += [nn.Conv2d(channels, out, kernel, stride), nn.ReLU()]
+            if conv_drop:
+                layers.append(nn.Dropout(conv_drop))
+            channels = out
+        self.features = nn.Sequential(*layers, nn.Flatten())
+        self.dense = nn.Sequential(nn.Linear(64 * 3 * 6, 100), nn.ReLU(), nn.Dropout(config.dropout),
+                                   nn.Linear(100, 50), nn.ReLU(), nn.Dropout(config.dropout))
+        self.linear_head = nn.Linear(50, 1)
+        self.angular_head = nn.Linear(50, 1)
+        self.to(memory_format=torch.channels_last)
+
+    def preprocess(self, frames: np.ndarray) -> torch.Tensor:
+        """RGB uint8 (N, 120, 160, 3) -> tape mask uint8 (N, 1, 120, 160) in {0, 1}."""
+        frames = check_frames(frames)
+        low, high = tuple(self.config.hsv_low), tuple(self.config.hsv_high)
+        masks = np.empty((len(frames), 1, *FRAME_SHAPE[:2]), np.uint8)
+        for i, frame in enumerate(frames):
+            cv2.inRange(cv2.cvtColor(frame, cv2.COLOR_RGB2HSV), low, high, dst=masks[i, 0])
+        return torch.from_numpy(masks >> 7)
+
+    def forward(self, masks: torch.Tensor) -> torch.Tensor:
+        """(N, 1, 120, 160) mask in [0, 1] -> (N, 2) (linear, angular)."""
+        x = masks.float().contiguous(memory_format=torch.channels_last)
+        h = self.dense(self.features(x))
+        return torch.cat([self.linear_head(h), self.angular_head(h)], 1)
+
+    @torch.no_grad()
+    def predict(self, frames: np.ndarray) -> np.ndarray:
+        """(linear, angular) float32 (N, 2) for uint8 RGB frames, dropout off."""
+        self.eval()
+        return self(self.preprocess(frames)).numpy()

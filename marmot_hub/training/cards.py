@@ -1,0 +1,42 @@
+"""Model cards: huggingface_hub ModelCard rendered from the templates under `model_cards/`."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from huggingface_hub import ModelCard, ModelCardData
+
+from marmot_hub.training.recipes import recipe_file
+
+TEMPLATE_DIR = Path(__file__).resolve().parents[2] / "model_cards"
+DESCRIPTIONS = {
+    "driving": "The original LeoRover lane-keeping driving model of the MarMot benchmark.",
+    "ensemble_member": "A member of the Ensemble monitor: the driving model retrained with another seed and split.",
+    "mcdropout": "The driving model with dropout between all layers, sampled 16 times by the MC Dropout monitor.",
+    "mutant": "A DeepCrime mutant of the driving model: a faulty model whose closed-loop drives are internal anomalies.",
+    "autoencoder": "A SelfOracle autoencoder: its reconstruction error on the camera frame is the monitor's score.",
+}
+
+
+def write_card(folder: Path, spec, result, preset: str, sources: list[dict]) -> None:
+    """README.md of a model folder (replaces the mixin's generic card)."""
+    data = ModelCardData(
+        library_name="marmot_hub",
+        tags=["marmot", "runtime-monitoring", "autonomous-driving", "lerobot", spec.role],
+        datasets=[f"marmot/{s['name']}" for s in sources],
+        license="mit",
+    )
+    card = ModelCard.from_template(
+        data,
+        template_path=TEMPLATE_DIR / ("selforacle.md" if spec.role == "autoencoder" else "leorover.md"),
+        name=spec.name,
+        description=DESCRIPTIONS[spec.role],
+        spec=spec,
+        config=vars(spec.config),
+        fit=vars(spec.fit),
+        result=result,
+        preset=preset,
+        recipe=recipe_file(spec.family).name,
+        sources=sources,
+    )
+    card.save(folder / "README.md")

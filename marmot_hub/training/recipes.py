@@ -1,0 +1,85 @@
+"""Training recipes: one YAML file per model family under `training/`, one section per preset."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import draccus
+import yaml
+
+from marmot_hub.errors import MarmotError
+from marmot_hub.models.selforacle.configuration_selforacle import KINDS
+from marmot_hub.training.mutations import Mutation
+from marmot_hub.training.trainer import FitConfig
+
+RECIPE_DIR = Path(__file__).resolve().parents[2] / "training"
+
+
+@dataclass
+class DrivingRecipe:
+    """The original driving model `leorover-dnn`."""
+
+    fit: FitConfig = field(default_factory=FitConfig)
+
+
+@dataclass
+class EnsembleRecipe:
+    """Members differing in initialisation seed and train/validation split."""
+
+    members: int = 10
+    fit: FitConfig = field(default_factory=FitConfig)
+
+
+@dataclass
+class MCDropoutRecipe:
+    """A driving model with dropout between all layers, sampled at inference."""
+
+    dropout: float = 0.1
+    fit: FitConfig = field(default_factory=FitConfig)
+
+
+@dataclass
+class MutantRecipe:
+    """DeepCrime mutants: strong parameters for the misbehaving set, milder ones for the rest."""
+
+    models_per_config: int = 10
+    misbehaving: list[Mutation] = field(default_factory=list)
+    non_misbehaving: list[Mutation] = field(default_factory=list)
+    mcdropout: bool = True  # an MC-dropout counterpart per mutant configuration
+    fit: FitConfig = field(default_factory=FitConfig)
+
+
+@dataclass
+class SelfOracleRecipe:
+    kinds: list[str] = field(default_factory=lambda: list(KINDS))
+    seeds: int = 1
+    augment_fraction: float = 0.6
+    fit: FitConfig = field(default_factory=FitConfig)
+
+
+FAMILIES = {"driving": DrivingRecipe, "ensemble": EnsembleRecipe, "mcdropout": MCDropoutRecipe,
+            "mutants": MutantRecipe, "selforacle": SelfOracleRecipe}
+
+
+def recipe_file(family: str) -> Path:
+    return RECIPE_DIR / f"{family}.yaml"
+
+
+def load_recipe(family: str, preset: str):
+    """The preset's section of training/<family>.yaml as its typed recipe."""
+    path = recipe_file(family)
+    try:
+        sections = yaml.safe_load(path.read_text())
+    except (OSError, yaml.YAMLError) as exc:
+        raise MarmotError(f"{path}: unreadable recipe ({' '.join(str(exc).split())})") from None
+    if not isinstance(sections, dict) or preset not in sections:
+        valid = ", ".join(sections) if isinstance(sections, dict) else "none"
+        raise MarmotError(f"{path}: no section for preset {preset!r}; valid: {valid}")
+    try:
+        recipe = draccus.decode(FAMILIES[family], sections[preset] or {})
+    except Exception as exc:  # draccus names the field; keep one line
+        raise MarmotError(f"{path}: [{preset}] {' '.join(str(exc).split())}") from None
+    if family == "selforacle" and set(recipe.kinds) - set(KINDS):
+        raise MarmotError(f"{path}: [{preset}] kinds: unknown {sorted(set(recipe.kinds) - set(KINDS))}; valid: {', '.join(KINDS)}")
+    return recipe

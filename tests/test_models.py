@@ -1,0 +1,134 @@
+"""Models: save/load the Hugging Face way, safetensors only, clear errors; mutations; trainer."""
+
+import json
+import pickle
+import numpy as np
+import pytest
+import torch
+
+from marmot_hub.errors import MarmotError
+from marmot_hub.models import LeoRoverConfig, LeoRoverNet, SelfOracleAutoencoder, SelfOracleConfig, load_model
+from marmot_hub.training.augment import selforacle_augment
+from marmot_hub.training.mutations import Mutation, apply_mutation
+from marmot_hub.training.trainer import FitConfig, fit
+from marmot_hub.training.zoo import driving_loss
+
+FRAMES = np.random.default_rng(0).integers(0, 256, (6, 120, 160, 3), dtype=np.uint8)
+
+MODELS = [
+    LeoRoverNet(LeoRoverConfig()),
+    LeoRoverNet(LeoRoverConfig(mc_dropout=True)),
+    *[SelfOracleAutoencoder(SelfOracleConfig(kind=k)) for k in ("SAE", "DAE", "CAE", "VAE")],
+]
+
+
+@pytest.mark.parametrize("model", MODELS, ids=lambda m: f"{m.architecture}-{getattr(m.config, 'kind', None) or getattr(m.config, 'mc_dropout', '')}")
+def test_save_and_load_give_identical_outputs(model, tmp_path):
+    model.save_pretrained(tmp_path)
+    assert {p.name for p in tmp_path.iterdir()} >= {"model.safetensors", "config.json"}
+    for loaded in (type(model).from_pretrained(tmp_path), load_model(tmp_path)):
+        assert type(loaded) is type(model) and loaded.config == model.config
+        assert np.array_equal(loaded.predict(FRAMES), model.predict(FRAMES))
+
+
+def test_predict_shapes_and_frame_checks():
+    assert MODELS[0].predict(FRAMES).shape == (6, 2) and MODELS[0].predict(FRAMES).dtype == np.float32
+    assert MODELS[2].predict(FRAMES).shape == (6,)
+    for bad in (FRAMES.astype(np.float32), FRAMES[:, :100], FRAMES[0]):
+        with pytest.raises(ValueError, match="expected uint8 array of shape"):
+            MODELS[0].predict(bad)
+
+
+class Boom:
+    """Unpickling this would create a file: proof that a pickle was never loaded."""
+
+    def __init__(self, marker):
+        self.marker = marker
+
+    def __reduce__(self):
+        return (open, (str(self.marker), "w"))
+
+
+def test_pickle_offered_as_weights_is_refused_unread(tmp_path):
+    MODELS[0].save_pretrained(tmp_path)
+    (tmp_path / "model.safetensors").unlink()
+    marker = tmp_path / "unpickled"
+    (tmp_path / "pytorch_model.bin").write_bytes(pickle.dumps(Boom(marker)))
+    with pytest.raises(MarmotError, match="pickled weights are refused"):
+        load_model(tmp_path)
+    assert not marker.exists()
+
+
+def test_bad_model_folders_give_one_line_errors(tmp_path):
+    MODELS[0].save_pretrained(tmp_path / "ok")
+    cases = {}
+    corrupt = tmp_path / "corrupt"
+    MODELS[0].save_pretrained(corrupt)
+    (corrupt / "model.safetensors").write_bytes(b"not a safetensors file")
+    cases[corrupt] = "not loadable safetensors"
+    alien = tmp_path / "alien"
+    MODELS[0].save_pretrained(alien)
+    (alien / "config.json").write_text(json.dumps({"architecture": "resnet-9000"}))
+    cases[alien] = "unknown architecture 'resnet-9000'"
+    broken = tmp_path / "broken"
+    MODELS[0].save_pretrained(broken)
+    (broken / "config.json").write_text("{not json")
+    cases[broken] = "corrupt model config"
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    cases[empty] = "missing model weights"
+    cases[tmp_path / "nowhere"] = "no such model folder"
+    shapes = tmp_path / "shapes"
+    LeoRoverNet(LeoRoverConfig()).save_pretrained(shapes)
+    SelfOracleAutoencoder(SelfOracleConfig()).save_pretrained(tmp_path / "ae")
+    (shapes / "model.safetensors").write_bytes((tmp_path / "ae" / "model.safetensors").read_bytes())
+    cases[shapes] = "not loadable safetensors"
+    for folder, needle in cases.items():
+        with pytest.raises(MarmotError, match=needle) as info:
+            load_model(folder)
+        assert "\n" not in str(info.value) and str(folder) in str(info.value)
+
+
+def test_mutations_change_what_they_should():
+    rng = np.random.default_rng(0)
+    masks = torch.zeros((200, 1, 120, 160), dtype=torch.uint8)
+    labels = torch.zeros((200, 2))
+    fit_cfg = FitConfig()
+    m, y, cfg = apply_mutation(Mutation("HLR", 0.01), masks, labels, fit_cfg, rng)
+    assert cfg.lr == 0.01 and m is masks and y is labels
+    m, y, cfg = apply_mutation(Mutation("TAN", 0.25), masks, labels, fit_cfg, rng)
+    assert abs(m.float().mean().item() - 0.25) < 0.01 and masks.sum() == 0 and cfg == fit_cfg
+    m, y, cfg = apply_mutation(Mutation("TCL", 0.2), masks, labels, fit_cfg, rng)
+    changed = (y != 0).any(1)
+    assert 0.1 < changed.float().mean() < 0.3 and labels.abs().sum() == 0
+    assert (y[changed, 0] >= 0).all() and (y[changed, 0] < 0.5).all() and (y[changed, 1].abs() <= 2).all()
+    with pytest.raises(MarmotError):
+        Mutation("XYZ", 0.1)
+    with pytest.raises(MarmotError):
+        Mutation("TAN", 1.5)
+
+
+def test_augmentation_is_seeded_and_keeps_shape():
+    yuv = torch.from_numpy(np.random.default_rng(1).integers(0, 256, (8, 3, 80, 160), dtype=np.uint8))
+    a = selforacle_augment(0.6)(yuv, np.random.default_rng(3))
+    b = selforacle_augment(0.6)(yuv, np.random.default_rng(3))
+    assert a.shape == yuv.shape and a.dtype == torch.uint8 and torch.equal(a, b) and not torch.equal(a, yuv)
+    assert torch.equal(selforacle_augment(0.0)(yuv, np.random.default_rng(3)), yuv)
+
+
+def test_fit_learns_and_is_deterministic():
+    rng = np.random.default_rng(0)
+    masks = torch.from_numpy((rng.random((256, 1, 120, 160)) < 0.1).astype(np.uint8))
+    masks[:128, :, :, :80] = 1  # the left half lit: steer left
+    labels = torch.zeros((256, 2))
+    labels[:128, 1] = 0.5
+    cfg = FitConfig(epochs=4, batch_size=32, patience=4)
+    results = []
+    for _ in range(2):
+        torch.manual_seed(1)
+        model = LeoRoverNet(LeoRoverConfig())
+        results.append((fit(model, driving_loss, masks, labels, cfg, seed=1, desc="test"), model.state_dict()))
+    first, second = results
+    assert first[0].val_loss < 0.5 * 0.7 * 0.0625  # well below predicting the mean angular command
+    assert first[0].val_loss == second[0].val_loss
+    assert all(torch.equal(first[1][k], second[1][k]) for k in first[1])
