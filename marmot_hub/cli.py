@@ -48,10 +48,10 @@ def cmd_drive(args):
     if args.model == "expert":
         driver = Expert()
     else:
-        from marmot_hub.models import load_model
+        from marmot_hub.models import LeoRoverNet, load_model
 
         model = load_model(args.model)
-        if not hasattr(model, "linear_head"):
+        if not isinstance(model, LeoRoverNet):
             raise MarmotError(f"{args.model}: a {model.architecture} cannot drive; give a driving model folder")
         driver = ModelDriver(lambda frame: model.predict(frame[None])[0])
     scenario = Scenario(
