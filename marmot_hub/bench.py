@@ -53,7 +53,8 @@ def bench_train(batches: int = 20) -> dict:
     import torch
 
     from marmot_hub.models import LeoRoverConfig, LeoRoverNet, SelfOracleAutoencoder, SelfOracleConfig
-    from marmot_hub.training.trainer import FitConfig, bf16_supported, fit
+    from marmot_hub.models.hub import bf16_supported
+    from marmot_hub.training.trainer import FitConfig, fit
     from marmot_hub.training.zoo import autoencoder_loss, driving_loss
 
     cfg = FitConfig()
@@ -72,4 +73,69 @@ def bench_train(batches: int = 20) -> dict:
     result = {"batch_size": cfg.batch_size, "bf16_autocast": bf16_supported(), "torch_threads": torch.get_num_threads()}
     for name, (model, loss, x, y) in families.items():
         result[f"{name}_images_per_s"] = round(fit(model, loss, x, y, one_epoch, 0, f"bench {name}").images_per_second, 1)
+    return result
+
+
+def bench_monitors(frames: int = 200) -> dict:
+    """Per-frame cost of the driving model and of every monitor (paper RQ3), untrained models.
+
+    online_ms: one frame at a time, the monitor's whole cost (the source inference included);
+    offline_fps: a whole recorded episode in batches, reusing the driving model's recorded outputs
+    (the dataset's `action`) as MR sources; mr_frame_loop_fps: one MR scored frame by frame with
+    separate source and follow-up inferences, as the reference scripts do.
+    """
+    import resource
+
+    import torch
+
+    from marmot_hub.models import LeoRoverConfig, LeoRoverNet, SelfOracleAutoencoder, SelfOracleConfig
+    from marmot_hub.monitors import MONITOR_NAMES, Ensemble, MCDropout, MetamorphicMonitor, SelfOracle, get_mr
+
+    torch.manual_seed(0)
+    rng = np.random.default_rng(0)
+    from marmot_hub.sim.episode import Scenario, build_world
+
+    circuit, renderer = build_world(Scenario("circuit-1"))
+    images = np.stack([renderer.render(circuit.pose_at(s), rng) for s in np.linspace(0, circuit.length, frames, endpoint=False)])
+    driving = LeoRoverNet(LeoRoverConfig()).eval()
+    monitors = {f"MR{i}": MetamorphicMonitor(driving, [get_mr(f"MR{i}")]) for i in range(1, 6)}
+    monitors.update({f"SelfOracle-{k}": SelfOracle(SelfOracleAutoencoder(SelfOracleConfig(kind=k)).eval(), f"SelfOracle-{k}")
+                     for k in ("SAE", "DAE", "CAE", "VAE")})
+    monitors["Ensemble"] = Ensemble([LeoRoverNet(LeoRoverConfig()).eval() for _ in range(10)])
+    monitors["MCDropout"] = MCDropout(LeoRoverNet(LeoRoverConfig(mc_dropout=True)).eval())
+    assert list(monitors) == list(MONITOR_NAMES)
+
+    def per_frame_ms(fn, count=frames):
+        fn(images[0])
+        start = time.perf_counter()
+        for image in images[:count]:
+            fn(image)
+        return round((time.perf_counter() - start) / count * 1000, 3)
+
+    cpu0 = time.process_time()
+    wall0 = time.perf_counter()
+    result = {"driving_model_online_ms": per_frame_ms(lambda im: driving.predict(im[None]))}
+    suite = MetamorphicMonitor(driving, [get_mr(f"MR{i}") for i in range(1, 6)])
+    suite.start_episode(0)
+    result["mr_all_online_ms"] = per_frame_ms(lambda im: suite.score_all(im[None]))
+    relation, loop_rng = get_mr("MR1"), np.random.default_rng(0)
+
+    def reference_loop(im):  # source and follow-up each through the model on their own
+        source = driving.predict(im[None])[0, 1]
+        follow = driving.predict(relation.transform(im, loop_rng)[None])[0, 1]
+        return abs(relation.expected(source) - follow)
+
+    result["mr_frame_loop_fps"] = round(1000 / per_frame_ms(reference_loop), 1)
+    result["monitors"] = {}
+    recorded = driving.predict(images)
+    for name, monitor in monitors.items():
+        monitor.start_episode(0)
+        online = per_frame_ms(monitor.score_frame, count=min(frames, 50) if name == "MCDropout" else frames)
+        monitor.score(images[:8], recorded[:8])
+        start = time.perf_counter()
+        monitor.score(images, recorded)
+        result["monitors"][name] = {"online_ms": online, "offline_fps": round(frames / (time.perf_counter() - start), 1)}
+    result["cpu_percent"] = round(100 * (time.process_time() - cpu0) / (time.perf_counter() - wall0), 1)
+    result["peak_rss_mb"] = round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1)
+    result["torch_threads"] = torch.get_num_threads()
     return result

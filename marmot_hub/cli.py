@@ -8,6 +8,8 @@ import os
 import sys
 from pathlib import Path
 
+import numpy as np
+
 from marmot_hub.errors import MarmotError
 
 
@@ -44,6 +46,10 @@ def cmd_drive(args):
     from marmot_hub.sim.episode import Scenario, parse_anomaly, run_episode, summary
 
     get_circuit(args.circuit)  # validates the name
+    if args.mr:
+        from marmot_hub.monitors import get_mr
+
+        get_mr(args.mr)
     anomalies = [parse_anomaly(a) for a in args.anomaly]
     if args.model == "expert":
         driver = Expert()
@@ -53,7 +59,7 @@ def cmd_drive(args):
         model = load_model(args.model)
         if not isinstance(model, LeoRoverNet):
             raise MarmotError(f"{args.model}: a {model.architecture} cannot drive; give a driving model folder")
-        driver = ModelDriver(lambda frame: model.predict(frame[None])[0])
+        driver = ModelDriver(_follow_up_driver(model, args.mr, args.seed) if args.mr else lambda frame: model.predict(frame[None])[0])
     scenario = Scenario(
         args.circuit, reverse=args.reverse, laps=args.laps,
         corruption=next((a for a in anomalies if not isinstance(a, EnvironmentalAnomaly)), None),
@@ -61,6 +67,20 @@ def cmd_drive(args):
     )
     result = summary(run_episode(scenario, driver, args.seed))
     print(json.dumps(result) if args.json else "\n".join(f"{k}: {v}" for k, v in result.items()))
+
+
+def _follow_up_driver(model, mr_name: str, seed: int):
+    """The model drives on the MR's follow-up frame; the output relation maps its command back
+    (MR5: a mirrored frame gives the mirrored steering). Paper §4.5's validity check of an MR."""
+    from marmot_hub.monitors import get_mr
+
+    relation, rng = get_mr(mr_name), np.random.default_rng(seed)
+
+    def drive(frame):
+        linear, angular = model.predict(relation.transform(frame, rng)[None])[0]
+        return np.array([linear, relation.expected(np.float32(angular))], np.float32)
+
+    return drive
 
 
 def cmd_train(args):
@@ -79,7 +99,7 @@ def cmd_benchmark(args):
 def cmd_bench(args):
     from marmot_hub import bench
 
-    result = {"sim": bench.bench_sim, "train": bench.bench_train}[args.what]()
+    result = {"sim": bench.bench_sim, "train": bench.bench_train, "monitors": bench.bench_monitors}[args.what]()
     print(json.dumps(result, indent=None if args.json else 2))
 
 
@@ -108,6 +128,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--reverse", action="store_true", help="drive the circuit clockwise")
     p.add_argument("--anomaly", action="append", default=[], metavar="KIND:SEVERITY",
                    help="corruption:severity (from frame 200) or environmental[:intensity[:position[:side]]]")
+    p.add_argument("--mr", help="feed the model the follow-up frame of this metamorphic relation (MR1..MR5)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_drive)
@@ -119,7 +140,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_benchmark)
 
     p = sub.add_parser("bench", help="micro-benchmarks, printed as JSON")
-    p.add_argument("what", choices=["sim", "train"])
+    p.add_argument("what", choices=["sim", "train", "monitors"])
     p.add_argument("--json", action="store_true", help="one compact JSON object")
     p.set_defaults(func=cmd_bench)
     return parser

@@ -18,6 +18,11 @@ from safetensors.torch import load_model as load_safetensors
 from marmot_hub.errors import MarmotError, unknown
 
 WEIGHTS = "model.safetensors"
+
+
+def bf16_supported() -> bool:
+    """CPUs with bfloat16 matrix units (AMX): training several times faster under autocast."""
+    return bool(torch.backends.mkldnn.is_available() and torch.ops.mkldnn._is_mkldnn_bf16_supported())
 PICKLES = ("pytorch_model.bin", "model.pt", "model.pth", "model.pkl", "model.ckpt")
 ARCHITECTURES: dict[str, type] = {}
 

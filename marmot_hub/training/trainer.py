@@ -15,6 +15,8 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from marmot_hub.models.hub import bf16_supported
+
 
 @dataclass
 class FitConfig:
@@ -27,10 +29,6 @@ class FitConfig:
     plateau_factor: float = 0.5
     bf16: bool = True  # autocast on CPUs that support it
     max_samples: int = 0  # train and validate on a seeded random subset of this size (0: all)
-
-
-def bf16_supported() -> bool:
-    return bool(torch.backends.mkldnn.is_available() and torch.ops.mkldnn._is_mkldnn_bf16_supported())
 
 
 @dataclass

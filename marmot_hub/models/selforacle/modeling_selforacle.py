@@ -69,7 +69,7 @@ class SelfOracleAutoencoder(MarmotModel):
     def reconstruction_error(self, images: torch.Tensor) -> torch.Tensor:
         """Per-image mean squared error (N,) of the reconstruction."""
         recon, _ = self(images)
-        return ((recon - images.float() / 255) ** 2).flatten(1).mean(1)
+        return ((recon.float() - images.float() / 255) ** 2).flatten(1).mean(1)
 
     @torch.no_grad()
     def predict(self, frames: np.ndarray) -> np.ndarray:

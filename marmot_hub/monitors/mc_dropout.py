@@ -1,0 +1,50 @@
+"""MC Dropout (Gal & Ghahramani 2016): the standard deviation of the steering over stochastic passes.
+
+The `passes` dropout masks are drawn once per episode from its seed and shared by all its frames:
+every frame still gets `passes` differently thinned networks, and a frame scores the same online
+and in a batch (masks drawn per forward pass would depend on the batch size).
+"""
+
+import numpy as np
+import torch
+from torch import nn
+
+from marmot_hub.monitors.base import Monitor
+
+
+class MCDropout(Monitor):
+    name = "MCDropout"
+
+    def __init__(self, model, passes: int = 16):
+        self.model, self.passes = model, passes
+        self._masks, self._generator = {}, torch.Generator()
+        dropouts = [m for m in model.modules() if isinstance(m, nn.Dropout)]
+        if not dropouts:
+            raise ValueError("MCDropout: the model has no dropout layers")
+        for module in dropouts:
+            module.register_forward_hook(self._thin)
+        self._active = False
+
+    def start_episode(self, seed: int = 0) -> None:
+        self._generator.manual_seed(seed)
+        self._masks = {}
+
+    def _thin(self, module, inputs, output):
+        if not self._active:
+            return output
+        shape = output.shape[1:]
+        if module not in self._masks:
+            keep = 1 - module.p
+            self._masks[module] = (torch.rand((self.passes, 1, *shape), generator=self._generator) < keep).to(output.dtype) / keep
+        return (output.reshape(self.passes, -1, *shape) * self._masks[module]).reshape(output.shape)
+
+    @torch.no_grad()
+    def score_batch(self, frames, outputs=None):
+        masks = self.model.preprocess(frames)
+        self.model.eval()
+        self._active = True
+        try:
+            steering = self.model(masks.repeat(self.passes, 1, 1, 1))[:, 1].reshape(self.passes, len(frames))
+        finally:
+            self._active = False
+        return steering.std(dim=0, unbiased=False).numpy().astype(np.float64)

@@ -1,0 +1,172 @@
+"""Monitors: MR transforms against independent expectations, AR filter, thresholds, online = offline."""
+
+import json
+
+import cv2
+import numpy as np
+import pytest
+import torch
+
+from marmot_hub.errors import MarmotError
+from marmot_hub.models import LeoRoverConfig, LeoRoverNet, SelfOracleAutoencoder, SelfOracleConfig
+from marmot_hub.monitors import (MONITOR_NAMES, LiveMonitor, MetamorphicMonitor, MonitorContext, ar_filter, build_monitor, checked_scores,
+                                 false_alarm_threshold, gamma_threshold, get_mr, paper_threshold)
+from marmot_hub.sim.episode import Scenario, build_world
+
+RNG = np.random.default_rng(0)
+
+
+def road_frames(n=24):
+    circuit, renderer = build_world(Scenario("circuit-1"))
+    rng = np.random.default_rng(1)
+    return np.stack([renderer.render(circuit.pose_at(s), rng) for s in np.linspace(0, 3, n)])
+
+
+def test_reduce_brightness():
+    out = get_mr("MR1").transform(np.array([[[50, 200, 77]]], np.uint8).repeat(120, 0).repeat(160, 1), None)
+    assert out[0, 0].tolist() == [0, 123, 0]
+
+
+def test_increase_contrast_sets_saturation_keeps_hue_and_value():
+    rows, cols = np.mgrid[0:120, 0:160]
+    hsv = np.dstack([cols * 180 // 160, np.full((120, 160), 200), 100 + rows]).astype(np.uint8)
+    image = cv2.cvtColor(hsv, cv2.COLOR_HSV2RGB)
+    before, after = (cv2.cvtColor(x, cv2.COLOR_RGB2HSV).astype(int) for x in (image, get_mr("MR2").transform(image, None)))
+    hue_diff = np.abs(before[..., 0] - after[..., 0])
+    assert np.minimum(hue_diff, 180 - hue_diff).max() <= 2
+    assert np.abs(before[..., 2] - after[..., 2]).max() <= 1
+    assert np.abs(after[..., 1] - 50).max() <= 2
+
+
+def test_add_noise_is_bounded_seeded_and_signed():
+    image = np.full((120, 160, 3), 128, np.uint8)
+    a = get_mr("MR3").transform(image, np.random.default_rng(4)).astype(int) - 128
+    b = get_mr("MR3").transform(image, np.random.default_rng(4)).astype(int) - 128
+    c = get_mr("MR3").transform(image, np.random.default_rng(5)).astype(int) - 128
+    assert np.array_equal(a, b) and not np.array_equal(a, c)
+    assert a.min() >= -51 and a.max() <= 51 and a.min() < -45 and a.max() > 45 and abs(a.mean()) < 0.5
+
+
+def test_blur_is_a_1x5_mean():
+    """OpenCV's ksize is (width, height): (1, 5) averages 5 vertically adjacent pixels."""
+    image = RNG.integers(0, 256, (120, 160, 3), dtype=np.uint8)
+    out = get_mr("MR4").transform(image, None).astype(float)
+    values = image.astype(float)
+    expected = sum(values[i:120 - 4 + i] for i in range(5)) / 5
+    assert np.abs(out[2:-2] - expected).max() <= 0.5 + 1e-9
+
+
+def test_flip_and_its_output_relation():
+    image = RNG.integers(0, 256, (120, 160, 3), dtype=np.uint8)
+    mr5 = get_mr("MR5")
+    assert np.array_equal(mr5.transform(image, None), image[:, ::-1])
+    assert mr5.expected(np.array([0.3, -1.0])).tolist() == [-0.3, 1.0]
+    assert get_mr("MR1").expected(np.array([0.3])).tolist() == [0.3]
+    with pytest.raises(MarmotError, match="unknown metamorphic relation 'MR9'"):
+        get_mr("MR9")
+
+
+def test_ar_filter_by_hand():
+    harmonic = sum(1 / (i + 1) for i in range(10))
+    impulse = ar_filter([1.0] + [0.0] * 14)
+    assert np.allclose(impulse[:10], [1 / (t + 1) / harmonic for t in range(10)]) and np.allclose(impulse[10:], 0)
+    assert np.allclose(ar_filter(np.ones(12)), [sum(1 / (i + 1) for i in range(min(t + 1, 10))) / harmonic for t in range(12)])
+    assert np.allclose(ar_filter([2.0, 4.0], k=2), [2 / 1.5, (4 + 2 / 2) / 1.5])
+
+
+def test_thresholds():
+    episodes = [np.array([0.1, 0.5, 0.2]), np.array([0.3, 0.4])]
+    assert paper_threshold(episodes) == pytest.approx(0.55)
+    assert paper_threshold(episodes, margin=1.0) == pytest.approx(0.5)
+    samples = [np.random.default_rng(2).gamma(2.0, 0.5, 20000)]
+    assert gamma_threshold(samples, 0.05) == pytest.approx(np.quantile(samples[0], 0.95), rel=0.03)
+    assert false_alarm_threshold(samples, 0.01) == pytest.approx(np.quantile(samples[0], 0.99))
+
+
+@pytest.fixture(scope="module")
+def models(tmp_path_factory):
+    """A run's model folder with untrained models: enough to exercise every monitor."""
+    root = tmp_path_factory.mktemp("models")
+    torch.manual_seed(0)
+    index = []
+    for name, role, model in [("leorover-dnn", "driving", LeoRoverNet(LeoRoverConfig())),
+                              ("leorover-dnn-ensemble-1", "ensemble_member", LeoRoverNet(LeoRoverConfig())),
+                              ("leorover-dnn-ensemble-2", "ensemble_member", LeoRoverNet(LeoRoverConfig())),
+                              ("leorover-dnn-mcdropout", "mcdropout", LeoRoverNet(LeoRoverConfig(mc_dropout=True))),
+                              *[(f"selforacle-{k.lower()}", "autoencoder", SelfOracleAutoencoder(SelfOracleConfig(kind=k)))
+                                for k in ("SAE", "DAE", "CAE", "VAE")]]:
+        model.save_pretrained(root / name)
+        index.append({"name": name, "role": role, "belongs_to": None if role == "driving" else "leorover-dnn",
+                      "kind": getattr(model.config, "kind", None)})
+    (root / "index.json").write_text(json.dumps(index))
+    return root
+
+
+@pytest.mark.parametrize("name", [*MONITOR_NAMES, "tape_monitor:build"])
+def test_online_and_offline_scores_agree(models, name):
+    frames = road_frames()
+    monitor = build_monitor(name, MonitorContext(models))
+    offline = monitor.score(frames, seed=7, batch_size=10)
+    monitor.start_episode(7)
+    online = np.array([monitor.score_frame(f) for f in frames])
+    assert offline.shape == (len(frames),) and np.isfinite(offline).all()
+    assert np.allclose(online, offline, rtol=1e-5, atol=1e-7)
+    again = monitor.score(frames, seed=7)
+    assert np.allclose(again, offline, rtol=1e-5, atol=1e-7)
+
+
+def test_all_mrs_in_one_call_match_the_single_monitors(models):
+    frames = road_frames(8)
+    suite = MetamorphicMonitor(build_monitor("MR1", MonitorContext(models)).model, [get_mr(f"MR{i}") for i in range(1, 6)])
+    suite.start_episode(3)
+    together = suite.score_all(frames)
+    for i in range(5):
+        single = build_monitor(f"MR{i + 1}", MonitorContext(models))
+        single.start_episode(3)
+        assert np.allclose(together[:, i], single.score_batch(frames), rtol=1e-5, atol=1e-7)
+
+
+def test_mc_dropout_passes_differ_and_reset_per_episode(models):
+    monitor = build_monitor("MCDropout", MonitorContext(models))
+    frames = road_frames(4)
+    assert (monitor.score(frames, seed=1) > 0).all()
+    assert not np.allclose(monitor.score(frames, seed=1), monitor.score(frames, seed=2))
+
+
+def test_live_monitor_raises_alarms_through_the_callback(models):
+    alarms = []
+    live = LiveMonitor(build_monitor("tape_monitor:build", MonitorContext(models)), threshold=0.5,
+                       on_alarm=lambda frame, value: alarms.append(frame))
+    live.start_episode(0)
+    blank = np.full((120, 160, 3), 200, np.uint8)  # no tape in view
+    results = [live.step(f) for f in [*road_frames(3), blank, blank, blank, blank]]
+    filtered = ar_filter([r[0] for r in results])
+    assert np.allclose([r[1] for r in results], filtered)
+    assert alarms == [i for i, value in enumerate(filtered) if value > 0.5] and alarms
+
+
+def test_errors_name_the_monitor_and_episode(models):
+    context = MonitorContext(models)
+    with pytest.raises(MarmotError, match="unknown monitor 'MR6'"):
+        build_monitor("MR6", context)
+    with pytest.raises(MarmotError, match="cannot import factory"):
+        build_monitor("no_such_package.mod:factory", context)
+    with pytest.raises(MarmotError, match="cannot import factory"):
+        build_monitor("tape_monitor:missing", context)
+    with pytest.raises(ValueError, match="expected uint8 array of shape"):
+        build_monitor("MR1", context).score(np.zeros((3, 120, 160, 3), np.float32))
+    monitor = build_monitor("MR1", context)
+    with pytest.raises(MarmotError, match="monitor MR1, episode nominal-circuit-1/3: non-finite score at frame 1"):
+        checked_scores(monitor, np.array([0.1, np.nan, 0.2]), 3, "nominal-circuit-1/3")
+    with pytest.raises(MarmotError, match="2 scores|\\(2,\\) scores"):
+        checked_scores(monitor, np.array([0.1, 0.2]), 3, "nominal-circuit-1/3")
+
+
+def test_a_model_returning_nan_is_caught(models):
+    monitor = build_monitor("Ensemble", MonitorContext(models))
+    with torch.no_grad():
+        monitor.members[0].linear_head.bias.fill_(float("nan"))
+        monitor.members[0].angular_head.bias.fill_(float("nan"))
+    frames = road_frames(3)
+    with pytest.raises(MarmotError, match="monitor Ensemble, episode e1: non-finite score at frame 0"):
+        checked_scores(monitor, monitor.score(frames), len(frames), "e1")
