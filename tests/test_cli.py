@@ -104,6 +104,7 @@ def test_drive_expert_json():
     (["record", "--preset", "smoke", "--out", "/proc/marmot-run"], "not writable"),
     (["bench", "gpu"], "invalid choice"),
     (["drive", "--model", "{tmp}/no-model", "--circuit", "circuit-1"], "no such model folder"),
+    (["drive", "--model", "expert", "--circuit", "circuit-1", "--mr", "MR9"], "unknown metamorphic relation 'MR9'"),
 ])
 def test_bad_input_exits_2_with_one_line(tmp_path, args, needle):
     (tmp_path / "bad.yaml").write_text("training:\n  circuits: [moon]\n")
