@@ -85,8 +85,6 @@ class MonitorContext:
     def names(self, role: str) -> list[str]:
         """Companion models of the driver's family with that role."""
         family = self.group
-        if role == "mutant":
-            return [e["name"] for e in self.index if e["role"] == "mutant" and e["belongs_to"] == family]
         return [e["name"] for e in self.index if e["role"] == role and e["belongs_to"] == family]
 
 
