@@ -2,11 +2,10 @@
 
 from __future__ import annotations
 
-import json
-import os
 import time
 from pathlib import Path
 
+from marmot_hub.files import write_json_atomic
 from marmot_hub.record import load_preset, record_training
 from marmot_hub.training.zoo import train_zoo
 
@@ -19,11 +18,8 @@ def _done(out: Path, stage: str) -> bool:
 
 def _mark(out: Path, stage: str, info: dict) -> None:
     """Atomically note that a stage finished (what it produced, how long it took)."""
-    folder = out / STAGES_DIR
-    folder.mkdir(parents=True, exist_ok=True)
-    tmp = folder / f".{stage}.json.tmp"
-    tmp.write_text(json.dumps(info, indent=2))
-    os.replace(tmp, folder / f"{stage}.json")
+    (out / STAGES_DIR).mkdir(parents=True, exist_ok=True)
+    write_json_atomic(out / STAGES_DIR / f"{stage}.json", info)
 
 
 def run_benchmark(preset_name: str, out: Path, seed: int = 0) -> dict:

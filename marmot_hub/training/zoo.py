@@ -19,6 +19,7 @@ from tqdm import tqdm
 
 from marmot_hub.datasets import dataset_fingerprint, read_frames
 from marmot_hub.errors import MarmotError
+from marmot_hub.files import write_json_atomic
 from marmot_hub.models import LeoRoverConfig, LeoRoverNet, SelfOracleAutoencoder, SelfOracleConfig
 from marmot_hub.training.augment import selforacle_augment
 from marmot_hub.training.cards import write_card
@@ -135,12 +136,6 @@ def train_model(spec: ModelSpec, data: TrainingSet, augment_fraction: float) -> 
     return model, fit(model, autoencoder_loss, data.yuv, None, spec.fit, spec.seed, spec.name, selforacle_augment(augment_fraction))
 
 
-def _write_json(path: Path, obj) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(json.dumps(obj, indent=2))
-    os.replace(tmp, path)
-
-
 def train_zoo(preset: str, run: Path) -> list[dict]:
     """Train every model of the preset not yet in RUN/models; returns the index."""
     models = Path(run) / "models"
@@ -163,6 +158,6 @@ def train_zoo(preset: str, run: Path) -> list[dict]:
         shutil.rmtree(final, ignore_errors=True)
         os.replace(tmp, final)
         index[spec.name] = spec.index_entry(result)
-        _write_json(index_file, [index[s.name] for s in specs if s.name in index])
+        write_json_atomic(index_file, [index[s.name] for s in specs if s.name in index])
     return [index[s.name] for s in specs]
 
