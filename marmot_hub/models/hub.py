@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import numpy as np
 import torch
 from huggingface_hub import PyTorchModelHubMixin
 from safetensors import SafetensorError
@@ -23,6 +24,19 @@ WEIGHTS = "model.safetensors"
 def bf16_supported() -> bool:
     """CPUs with bfloat16 matrix units (AMX): training several times faster under autocast."""
     return bool(torch.backends.mkldnn.is_available() and torch.ops.mkldnn._is_mkldnn_bf16_supported())
+
+# Frames per forward pass. On CPU a batch of ~32 masks keeps the activations in cache: 3300
+# images/s against 1650 at 512 (`marmot bench monitors`), so big offline batches are cut up.
+INFERENCE_BATCH = 32
+
+
+def in_batches(fn, frames: np.ndarray, size: int = INFERENCE_BATCH) -> np.ndarray:
+    """fn over consecutive slices of at most `size` frames, results concatenated."""
+    if len(frames) <= size:
+        return fn(frames)
+    return np.concatenate([fn(frames[i:i + size]) for i in range(0, len(frames), size)])
+
+
 PICKLES = ("pytorch_model.bin", "model.pt", "model.pth", "model.pkl", "model.ckpt")
 ARCHITECTURES: dict[str, type] = {}
 

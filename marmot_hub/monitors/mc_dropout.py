@@ -9,6 +9,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from marmot_hub.models.hub import INFERENCE_BATCH, in_batches
 from marmot_hub.monitors.base import Monitor
 
 
@@ -38,8 +39,11 @@ class MCDropout(Monitor):
             self._masks[module] = (torch.rand((self.passes, 1, *shape), generator=self._generator) < keep).to(output.dtype) / keep
         return (output.reshape(self.passes, -1, *shape) * self._masks[module]).reshape(output.shape)
 
-    @torch.no_grad()
     def score_batch(self, frames, outputs=None):
+        return in_batches(self._score_chunk, frames, max(1, INFERENCE_BATCH // self.passes))
+
+    @torch.no_grad()
+    def _score_chunk(self, frames):
         masks = self.model.preprocess(frames)
         self.model.eval()
         self._active = True

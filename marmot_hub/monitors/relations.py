@@ -39,13 +39,16 @@ def increase_contrast(frames, rng, saturation: int = 50):
 
 
 def add_noise(frames, rng, max_rate: float = 0.2):
-    """Each value changes by a rate uniform in [0, max_rate] of full scale with a random sign, clipped.
-    The signed rate is one uniform draw in [-max_rate, max_rate], frame after frame from rng."""
-    noise = rng.random(frames.shape, dtype=np.float32)
-    noise *= np.float32(2 * max_rate * 255)
-    noise += frames
-    noise -= np.float32(max_rate * 255 - 0.5)  # + 0.5: the cast below then rounds instead of truncating
-    return np.clip(noise, 0, 255, out=noise).astype(np.uint8)
+    """Each value changes by a rate uniform in [-max_rate, max_rate] of full scale, rounded and clipped.
+    OpenCV draws the noise (twice numpy's speed) from a seed per frame taken from rng, so a frame
+    gets the same noise whether it comes alone or in a batch."""
+    seeds = (rng.random(len(frames)) * 2**31).astype(np.int64)
+    out, noise = np.empty_like(frames), np.empty(frames.shape[1:], np.float32)
+    for frame, seed, dst in zip(frames, seeds, out):
+        cv2.setRNGSeed(int(seed))
+        cv2.randu(noise, -max_rate * 255, max_rate * 255)
+        cv2.add(frame, noise, dst=dst, dtype=cv2.CV_8U)
+    return out
 
 
 def blur(frames, rng, ksize: tuple[int, int] = (1, 5)):

@@ -10,7 +10,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from marmot_hub.models.hub import MarmotModel
+from marmot_hub.models.hub import MarmotModel, in_batches
 from marmot_hub.models.leorover.configuration_leorover import LeoRoverConfig
 
 FRAME_SHAPE = (120, 160, 3)
@@ -33,7 +33,7 @@ class LeoRoverNet(MarmotModel):
         conv_drop = config.dropout if config.mc_dropout else 0.0
         layers, channels = [], 1
         for out, kernel, stride in ((24, 5, 2), (32, 5, 2), (64, 5, 2), (64, 3, 2), (64, 3, 1)):
-            layers += [nn.Conv2d(channels, out, kernel, stride), nn.ReLU()]
+            layers += [nn.Conv2d(channels, out, kernel, stride), nn.ReLU(inplace=True)]  # in place: no fresh MBs per batch
             if conv_drop:
                 layers.append(nn.Dropout(conv_drop))
             channels = out
@@ -63,4 +63,4 @@ class LeoRoverNet(MarmotModel):
     def predict(self, frames: np.ndarray) -> np.ndarray:
         """(linear, angular) float32 (N, 2) for uint8 RGB frames, dropout off."""
         self.eval()
-        return self(self.preprocess(frames)).numpy()
+        return in_batches(lambda chunk: self(self.preprocess(chunk)).numpy(), check_frames(frames))
