@@ -79,7 +79,8 @@ def bench_train(batches: int = 20) -> dict:
 def bench_monitors(frames: int = 200) -> dict:
     """Per-frame cost of the driving model and of every monitor (paper RQ3), untrained models.
 
-    online_ms: one frame at a time, the monitor's whole cost (the source inference included);
+    online_ms: one frame at a time, the monitor's whole cost (the source inference included), with
+    its CPU % (of one core) and the process's resident memory then;
     offline_fps: a whole recorded episode in batches, reusing the driving model's recorded outputs
     (the dataset's `action`) as MR sources; mr_frame_loop_fps: one MR scored frame by frame with
     separate source and follow-up inferences, as the reference scripts do.
@@ -90,6 +91,7 @@ def bench_monitors(frames: int = 200) -> dict:
 
     from marmot_hub.models import LeoRoverConfig, LeoRoverNet, SelfOracleAutoencoder, SelfOracleConfig
     from marmot_hub.monitors import MONITOR_NAMES, Ensemble, MCDropout, MetamorphicMonitor, SelfOracle, get_mr
+    from marmot_hub.monitors.cost import online_cost
 
     torch.manual_seed(0)
     rng = np.random.default_rng(0)
@@ -105,12 +107,8 @@ def bench_monitors(frames: int = 200) -> dict:
     monitors["MCDropout"] = MCDropout(LeoRoverNet(LeoRoverConfig(mc_dropout=True)).eval())
     assert list(monitors) == list(MONITOR_NAMES)
 
-    def per_frame_ms(fn, count=frames):
-        fn(images[0])
-        start = time.perf_counter()
-        for image in images[:count]:
-            fn(image)
-        return round((time.perf_counter() - start) / count * 1000, 3)
+    def per_frame_ms(fn):
+        return online_cost(fn, images)["ms_per_frame"]
 
     cpu0 = time.process_time()
     wall0 = time.perf_counter()
@@ -130,11 +128,12 @@ def bench_monitors(frames: int = 200) -> dict:
     recorded = driving.predict(images)
     for name, monitor in monitors.items():
         monitor.start_episode(0)
-        online = per_frame_ms(monitor.score_frame, count=min(frames, 50) if name == "MCDropout" else frames)
+        cost = online_cost(monitor.score_frame, images[:50] if name == "MCDropout" else images)
         monitor.score(images[:8], recorded[:8])
         start = time.perf_counter()
         monitor.score(images, recorded)
-        result["monitors"][name] = {"online_ms": online, "offline_fps": round(frames / (time.perf_counter() - start), 1)}
+        result["monitors"][name] = {"online_ms": cost["ms_per_frame"], "offline_fps": round(frames / (time.perf_counter() - start), 1),
+                                    "cpu_percent": cost["cpu_percent"], "rss_mb": cost["rss_mb"]}
     result["cpu_percent"] = round(100 * (time.process_time() - cpu0) / (time.perf_counter() - wall0), 1)
     result["peak_rss_mb"] = round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1)
     result["torch_threads"] = torch.get_num_threads()

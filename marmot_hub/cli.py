@@ -31,10 +31,11 @@ def _writable_dir(out: Path) -> Path:
 
 
 def cmd_record(args):
-    from marmot_hub.record import load_preset, record_training
+    from marmot_hub.record import load_preset, record_evaluation, record_training
 
     preset = load_preset(args.preset)
-    paths = record_training(preset, _writable_dir(args.out), args.seed, overwrite=args.overwrite, resume=args.resume)
+    record = record_evaluation if args.evaluation else record_training
+    paths = record(preset, _writable_dir(args.out), args.seed, overwrite=args.overwrite, resume=args.resume)
     for path in paths:
         print(path)
 
@@ -90,6 +91,24 @@ def cmd_train(args):
     print(f"{len(index)} models in {args.out / 'models'} (index.json)")
 
 
+def cmd_score(args):
+    from marmot_hub.evaluation import score_run
+
+    if not args.out.is_dir():
+        raise MarmotError(f"{args.out}: no such run folder")
+    scores = score_run(args.out)
+    print(f"{len(scores)} scores of {scores['monitor'].nunique()} monitors in {args.out / 'scores.parquet'}")
+
+
+def cmd_evaluate(args):
+    from marmot_hub.evaluation import evaluate_run
+
+    if not args.run.is_dir():
+        raise MarmotError(f"{args.run}: no such run folder")
+    metrics = evaluate_run(args.run, args.monitor)
+    print(f"{len(metrics['thresholds'])} monitors evaluated: {args.run / 'metrics.json'}, {args.run / 'report.md'}")
+
+
 def cmd_benchmark(args):
     from marmot_hub.pipeline import run_benchmark
 
@@ -107,10 +126,12 @@ def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="marmot", description="MarMot benchmark and hub for runtime monitors of DNN-driven vehicles")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
-    p = sub.add_parser("record", help="record expert-driven training datasets into RUN/datasets")
+    p = sub.add_parser("record", help="record the training (or evaluation) datasets into RUN/datasets")
     p.add_argument("--preset", required=True, help="preset name (datasets/<name>.yaml) or a YAML path")
     p.add_argument("--out", required=True, type=Path, help="run folder")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--evaluation", action="store_true",
+                   help="record the closed-loop evaluation datasets instead (needs the trained models in RUN/models)")
     mode = p.add_mutually_exclusive_group()
     mode.add_argument("--overwrite", action="store_true", help="replace existing datasets")
     mode.add_argument("--resume", action="store_true", help="continue an interrupted recording")
@@ -132,6 +153,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_drive)
+
+    p = sub.add_parser("score", help="score every monitor on every evaluation episode of RUN")
+    p.add_argument("--out", required=True, type=Path, help="run folder")
+    p.set_defaults(func=cmd_score)
+
+    p = sub.add_parser("evaluate", help="thresholds, metrics, tables, plots and report of a scored run")
+    p.add_argument("--run", required=True, type=Path, help="run folder")
+    p.add_argument("--monitor", action="append", default=[], metavar="MODULE:FACTORY",
+                   help="also score and evaluate a user monitor (repeatable)")
+    p.set_defaults(func=cmd_evaluate)
 
     p = sub.add_parser("benchmark", help="run every stage of the benchmark (cached)")
     p.add_argument("--preset", required=True)

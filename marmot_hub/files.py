@@ -13,3 +13,11 @@ def write_json_atomic(path: Path, obj) -> None:
     tmp = path.with_name(f".{path.name}.tmp")
     tmp.write_text(json.dumps(obj, indent=2))
     os.replace(tmp, path)
+
+
+def write_parquet_atomic(table, path: Path) -> None:
+    """A pandas table as parquet, atomically like write_json_atomic."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.tmp")
+    table.to_parquet(tmp, index=False)
+    os.replace(tmp, path)

@@ -1,12 +1,18 @@
-"""`marmot benchmark`: every stage in order, each cached by a marker written when it completes."""
+"""`marmot benchmark`: every stage in order, each cached by a marker written when it completes.
+
+record -> train -> evalrecord (closed-loop evaluation recordings) -> score -> evaluate. A stage's
+outputs are complete before its marker is written; a stage cut off halfway resumes (recordings,
+models, per-dataset scores) or is redone (evaluation) on the next run."""
 
 from __future__ import annotations
 
+import json
 import time
 from pathlib import Path
 
+from marmot_hub.evaluation import evaluate_run, score_run
 from marmot_hub.files import write_json_atomic
-from marmot_hub.record import load_preset, record_training
+from marmot_hub.record import load_preset, record_evaluation, record_training
 from marmot_hub.training.zoo import train_zoo
 
 STAGES_DIR = ".stages"
@@ -28,6 +34,9 @@ def run_benchmark(preset_name: str, out: Path, seed: int = 0) -> dict:
     stages = {
         "record": lambda: {"datasets": [str(p) for p in record_training(preset, out, seed, resume=True)]},
         "train": lambda: {"models": len(train_zoo(preset_name, out))},
+        "evalrecord": lambda: {"datasets": [str(p) for p in record_evaluation(preset, out, seed, resume=True)]},
+        "score": lambda: {"rows": len(score_run(out))},
+        "evaluate": lambda: _headline(evaluate_run(out)),
     }
     summary = {}
     for stage, run in stages.items():
@@ -39,7 +48,22 @@ def run_benchmark(preset_name: str, out: Path, seed: int = 0) -> dict:
         info["seconds"] = round(time.perf_counter() - start, 1)
         _mark(out, stage, info)
         summary[stage] = f"{info['seconds']} s"
+    print(f"marmot benchmark --preset {preset_name} --out {out}")
     for stage, state in summary.items():
-        print(f"{stage:>10}: {state}")
-    print("later stages (evaluation recordings, score, evaluate) are not part of this version yet")
+        print(f"{stage:>12}: {state}")
+    for line in json.loads((out / STAGES_DIR / "evaluate.json").read_text())["headline"]:
+        print(line)
+    print(f"report: {out / 'report.md'}")
     return summary
+
+
+def _headline(metrics: dict) -> dict:
+    """Best monitor by AUC-PRC per circuit and anomaly group: the summary line of a run."""
+    best = {}
+    for r in metrics["results"]:
+        if r["misbehaved"] and r["auc_prc"] is not None:
+            key = (r["circuit"], r["group"])
+            if key not in best or r["auc_prc"] > best[key]["auc_prc"]:
+                best[key] = r
+    return {"headline": [f"{c:>10} {g:<23} best AUC-PRC {r['auc_prc']:.2f} {r['monitor']} ({r['episodes']} misbehaving)"
+                         for (c, g), r in sorted(best.items())]}

@@ -21,3 +21,16 @@ class TapeCoverage(Monitor):
 
 def build(context: MonitorContext) -> Monitor:
     return TapeCoverage()
+
+
+class Exploding(TapeCoverage):
+    """For the error tests: a monitor whose scores turn NaN."""
+
+    name = "Exploding"
+
+    def score_batch(self, frames, outputs=None):
+        return np.full(len(frames), np.nan)
+
+
+def build_exploding(context: MonitorContext) -> Monitor:
+    return Exploding()

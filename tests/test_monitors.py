@@ -157,9 +157,9 @@ def test_errors_name_the_monitor_and_episode(models):
         build_monitor("MR1", context).score(np.zeros((3, 120, 160, 3), np.float32))
     monitor = build_monitor("MR1", context)
     with pytest.raises(MarmotError, match="monitor MR1, episode nominal-circuit-1/3: non-finite score at frame 1"):
-        checked_scores(monitor, np.array([0.1, np.nan, 0.2]), 3, "nominal-circuit-1/3")
+        checked_scores(monitor.name, np.array([0.1, np.nan, 0.2]), 3, "nominal-circuit-1/3")
     with pytest.raises(MarmotError, match="2 scores|\\(2,\\) scores"):
-        checked_scores(monitor, np.array([0.1, 0.2]), 3, "nominal-circuit-1/3")
+        checked_scores(monitor.name, np.array([0.1, 0.2]), 3, "nominal-circuit-1/3")
 
 
 def test_a_model_returning_nan_is_caught(models):
@@ -169,4 +169,4 @@ def test_a_model_returning_nan_is_caught(models):
         monitor.members[0].angular_head.bias.fill_(float("nan"))
     frames = road_frames(3)
     with pytest.raises(MarmotError, match="monitor Ensemble, episode e1: non-finite score at frame 0"):
-        checked_scores(monitor, monitor.score(frames), len(frames), "e1")
+        checked_scores(monitor.name, monitor.score(frames), len(frames), "e1")

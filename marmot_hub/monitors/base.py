@@ -121,12 +121,13 @@ def build_monitor(spec: str, context: MonitorContext) -> Monitor:
     return monitor
 
 
-def checked_scores(monitor: Monitor, scores: np.ndarray, frames: int, episode: str) -> np.ndarray:
-    """Scores of one episode, or a clear error naming monitor and episode (NaN is never written)."""
+def checked_scores(name: str, scores: np.ndarray, frames: int, episode: str) -> np.ndarray:
+    """Scores of one episode by the monitor `name`, or a clear error naming monitor and episode
+    (NaN is never written)."""
     scores = np.asarray(scores, dtype=np.float64)
     if scores.shape != (frames,):
-        raise MarmotError(f"monitor {monitor.name}, episode {episode}: {scores.shape} scores for {frames} frames")
+        raise MarmotError(f"monitor {name}, episode {episode}: {scores.shape} scores for {frames} frames")
     if not np.isfinite(scores).all():
         bad = int(np.flatnonzero(~np.isfinite(scores))[0])
-        raise MarmotError(f"monitor {monitor.name}, episode {episode}: non-finite score at frame {bad}")
+        raise MarmotError(f"monitor {name}, episode {episode}: non-finite score at frame {bad}")
     return scores

@@ -34,6 +34,6 @@ class MetamorphicMonitor(Monitor):
         return np.abs(expected - follow).T
 
     def score_batch(self, frames, outputs=None):
-        if len(self.relations) != 1:
-            raise ValueError(f"monitor {self.name}: several relations; use score_all for one score per relation")
-        return self.score_all(frames, outputs)[:, 0]
+        """(N,) for one relation; (N, relations) for several, one column per relation."""
+        scores = self.score_all(frames, outputs)
+        return scores[:, 0] if len(self.relations) == 1 else scores

@@ -1,0 +1,72 @@
+"""Scoring and evaluation of a run: RUN/scores.parquet -> metrics.json, report.md, plots/ (SPEC §5-§10)."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import pandas as pd
+
+from marmot_hub.errors import MarmotError
+from marmot_hub.evaluation.protocol import ANOMALY_GROUPS, REACTION_FRAMES, compute_metrics, paper_auc
+from marmot_hub.evaluation.scoring import EPISODE_COLUMNS, episodes_table, score_run
+from marmot_hub.files import write_json_atomic
+
+SCORE_COLUMNS = ["monitor", "dataset", "episode_index", "frame_index", "score", "score_filtered"]
+
+
+def _read_table(path: Path, columns: list[str]) -> pd.DataFrame:
+    if not path.is_file():
+        raise MarmotError(f"{path}: missing (run `marmot score --out {path.parent}` first)")
+    try:
+        table = pd.read_parquet(path)
+    except Exception as exc:
+        raise MarmotError(f"{path}: not a readable parquet table ({type(exc).__name__})") from None
+    missing = [c for c in columns if c not in table.columns]
+    if missing:
+        raise MarmotError(f"{path}: missing column(s) {', '.join(missing)}; expected {', '.join(columns)}")
+    return table
+
+
+def _finite(obj):
+    """JSON without NaN: undefined values are null (SPEC §8)."""
+    if isinstance(obj, dict):
+        return {k: _finite(v) for k, v in obj.items()}
+    if isinstance(obj, list):
+        return [_finite(v) for v in obj]
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    return obj
+
+
+def evaluate_run(run: Path, monitors: list[str] = ()) -> dict:
+    """metrics.json, plots and report.md of a scored run; `monitors` (module:factory) are scored
+    first on the run's existing episodes and evaluated beside the others."""
+    from marmot_hub.evaluation.plots import cost_bars, nominal_distributions, reaction_curves, roc_pr_curves
+    from marmot_hub.evaluation.protocol import Evaluation
+    from marmot_hub.evaluation.report import render_report
+
+    run = Path(run)
+    if monitors:
+        score_run(run, list(monitors))
+    episodes = _read_table(run / "episodes.parquet", EPISODE_COLUMNS)
+    scores = _read_table(run / "scores.parquet", SCORE_COLUMNS)
+    cost_file = run / "cost.json"
+    cost = json.loads(cost_file.read_text()) if cost_file.is_file() else {}
+    metrics = _finite(compute_metrics(episodes, scores, cost))
+    write_json_atomic(run / "metrics.json", metrics)
+    plots_dir = run / "plots"
+    plots_dir.mkdir(exist_ok=True)
+    ev = Evaluation(episodes, scores)
+    plots = [*reaction_curves(pd.DataFrame(metrics["reaction"]), ev.circuits, plots_dir), nominal_distributions(ev, plots_dir),
+             *roc_pr_curves(ev, plots_dir)]
+    if metrics["cost"]:
+        plots.append(cost_bars(metrics["cost"], plots_dir))
+    tmp = run / ".report.md.tmp"
+    tmp.write_text(render_report(metrics, plots, run))
+    tmp.replace(run / "report.md")
+    return metrics
+
+
+__all__ = ["ANOMALY_GROUPS", "REACTION_FRAMES", "compute_metrics", "episodes_table", "evaluate_run", "paper_auc", "score_run"]

@@ -1,0 +1,107 @@
+"""The report's figures (matplotlib, Agg): reaction curves, nominal score distributions, ROC and
+PR curves, cost bars. Each is a PNG under RUN/plots/ with labelled axes, a legend and a title."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import pandas as pd  # noqa: E402
+
+from marmot_hub.evaluation.protocol import ANOMALY_GROUPS, Evaluation, paper_curves  # noqa: E402
+
+GROUP_TITLES = {"external_filter": "external filter anomalies", "external_environmental": "environmental anomalies",
+                "internal": "internal anomalies (mutants)"}
+
+
+def _save(fig, path: Path) -> Path:
+    fig.tight_layout()
+    tmp = path.with_name(f".{path.stem}.tmp.png")
+    fig.savefig(tmp, dpi=110)
+    plt.close(fig)
+    tmp.replace(path)
+    return path
+
+
+def _colors(monitors):
+    cmap = plt.get_cmap("tab20")
+    return {m: cmap(i % 20) for i, m in enumerate(monitors)}
+
+
+def reaction_curves(reaction: pd.DataFrame, circuits, out: Path) -> list[Path]:
+    """AUC-PRC against reaction frames, one figure per anomaly group, a panel per circuit (RQ4)."""
+    paths, colors = [], _colors(reaction["monitor"].unique())
+    for group in ANOMALY_GROUPS:
+        fig, axes = plt.subplots(1, len(circuits), figsize=(5.5 * len(circuits), 4), squeeze=False)
+        for ax, circuit in zip(axes[0], circuits):
+            rows = reaction[(reaction["group"] == group) & (reaction["circuit"] == circuit)]
+            for monitor, r in rows.groupby("monitor", sort=False):
+                ax.plot(r["reaction_frames"], r["auc_prc"].astype(float), marker="o", ms=3, label=monitor, color=colors[monitor])
+            ax.set(title=f"{circuit}", xlabel="reaction frames before OOB", ylabel="AUC-PRC", ylim=(-0.02, 1.02))
+            ax.grid(alpha=0.3)
+        axes[0][-1].legend(fontsize=7, loc="center left", bbox_to_anchor=(1.0, 0.5))
+        fig.suptitle(f"Reaction (RQ4): {GROUP_TITLES[group]}")
+        paths.append(_save(fig, out / f"reaction_{group}.png"))
+    return paths
+
+
+def nominal_distributions(ev: Evaluation, out: Path) -> Path:
+    """Filtered scores of the nominal recordings per monitor, with the threshold (paper appendix)."""
+    monitors = ev.monitors
+    cols = 4
+    rows_n = -(-len(monitors) // cols)
+    fig, axes = plt.subplots(rows_n, cols, figsize=(4 * cols, 2.8 * rows_n), squeeze=False)
+    nominal = ev.episodes[ev.episodes["group"].isin(["nominal", "threshold"])]
+    for ax, monitor in zip(axes.flat, monitors):
+        for group, color in (("threshold", "tab:gray"), ("nominal", "tab:blue")):
+            rows = nominal[nominal["group"] == group]
+            if len(rows):
+                values = np.concatenate([ev._scores(monitor, e) for _, e in rows.iterrows()])
+                ax.hist(values, bins=40, alpha=0.6, color=color, label=f"{group} frames")
+        if ev.thresholds[monitor] is not None:
+            ax.axvline(ev.thresholds[monitor], color="tab:red", ls="--", label="threshold")
+        ax.set(title=monitor, xlabel="filtered score", ylabel="frames")
+        ax.legend(fontsize=6)
+    for ax in list(axes.flat)[len(monitors):]:
+        ax.axis("off")
+    fig.suptitle("Filtered scores under nominal conditions")
+    return _save(fig, out / "nominal_scores.png")
+
+
+def roc_pr_curves(ev: Evaluation, out: Path) -> list[Path]:
+    """ROC and PR curves of each anomaly group's misbehaving recordings against the nominal ones."""
+    paths, colors = [], _colors(ev.monitors)
+    for circuit in ev.circuits:
+        fig, axes = plt.subplots(2, len(ANOMALY_GROUPS), figsize=(5 * len(ANOMALY_GROUPS), 8), squeeze=False)
+        for j, group in enumerate(ANOMALY_GROUPS):
+            mis, nominal = ev.select(circuit, group, True), ev.select(circuit, "nominal")
+            for monitor in ev.monitors:
+                roc, prc = paper_curves(ev.maxima(monitor, mis), ev.maxima(monitor, nominal))
+                for ax, pts in ((axes[0][j], roc), (axes[1][j], prc)):
+                    if pts:
+                        ax.plot(*zip(*pts), label=monitor, color=colors[monitor], lw=1.2)
+            axes[0][j].set(title=f"ROC: {GROUP_TITLES[group]}", xlabel="false positive rate", ylabel="true positive rate")
+            axes[1][j].set(title=f"PR: {GROUP_TITLES[group]}", xlabel="recall (TPR)", ylabel="precision")
+            for ax in axes[:, j]:
+                ax.set(xlim=(-0.02, 1.02), ylim=(-0.02, 1.02))
+                ax.grid(alpha=0.3)
+        axes[0][-1].legend(fontsize=7, loc="center left", bbox_to_anchor=(1.0, 0.5))
+        fig.suptitle(f"{circuit}: misbehaving recordings against nominal ones")
+        paths.append(_save(fig, out / f"roc_pr_{circuit}.png"))
+    return paths
+
+
+def cost_bars(cost: list[dict], out: Path, budget_ms: float = 100.0) -> Path:
+    """Online ms per frame of each monitor, with the rover's 10 FPS budget (RQ3)."""
+    fig, ax = plt.subplots(figsize=(8, 4))
+    names = [c["monitor"] for c in cost]
+    ax.bar(names, [c["ms_per_frame"] for c in cost], color="tab:blue", label="this machine (CPU)")
+    ax.axhline(budget_ms, color="tab:red", ls="--", label="10 FPS budget (100 ms)")
+    ax.set(title="Online cost per frame (RQ3)", xlabel="monitor", ylabel="ms per frame", yscale="log")
+    ax.tick_params(axis="x", rotation=45)
+    ax.legend()
+    return _save(fig, out / "cost.png")

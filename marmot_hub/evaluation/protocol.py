@@ -1,0 +1,176 @@
+"""The paper's evaluation protocol, LeoRover "per recording" (paper §4.6, SPEC §8 and §10).
+
+Everything is computed from RUN/episodes.parquet and RUN/scores.parquet alone: thresholds from
+the threshold recordings, alarms per recording, FPR/TPR/precision/F1, AUCs by the paper's
+500-threshold method, reaction curves (RQ4) and the misbehaving/non-misbehaving frontier (RQ5).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+
+from marmot_hub.errors import MarmotError
+
+ANOMALY_GROUPS = ("external_filter", "external_environmental", "internal")
+REACTION_FRAMES = tuple(range(0, 101, 10))
+THRESHOLD_MARGIN = 1.1
+AUC_THRESHOLDS = 500
+
+
+def counted_frames(episode: dict, reaction_frames: int = 0) -> int:
+    """How many leading frames of a recording count. A misbehaving one counts up to (not including)
+    its first OOB frame minus `reaction_frames`; if that cut-off does not lie after the anomaly
+    onset, no anomalous frame could raise the alarm in time and nothing counts (a miss). Any
+    other recording counts all its frames."""
+    if not episode["misbehaved"]:
+        return int(episode["num_frames"])
+    cut = int(episode["oob_frame"]) - reaction_frames
+    onset = 0 if pd.isna(episode["onset_frame"]) else int(episode["onset_frame"])
+    return cut if cut > onset else 0
+
+
+def recording_maximum(filtered: np.ndarray, counted: int) -> float:
+    """Largest filtered score over the counted frames; NaN when none counts."""
+    return float(filtered[:counted].max()) if counted > 0 else float("nan")
+
+
+def _ratio(num, den):
+    return None if den == 0 else num / den
+
+
+def _first_per_x(points: list[tuple[float, float]]) -> list[tuple[float, float]]:
+    """The first point for each distinct x, sorted by x."""
+    first = {}
+    for x, y in points:
+        first.setdefault(x, y)
+    return sorted(first.items())
+
+
+def paper_curves(positives: list[float], negatives: list[float]) -> tuple[list, list]:
+    """ROC (FPR, TPR) and PR (TPR, precision) points by the paper's method: 500 thresholds evenly
+    from the smallest to the largest recording maximum (step range/498, as the reference
+    scripts), alarm when > threshold; undefined points dropped, the first point per x kept,
+    sorted by x. NaN maxima (no counted frame) are positives that are always missed."""
+    pos, neg = np.asarray(positives, float), np.asarray(negatives, float)
+    values = np.concatenate([pos, neg])
+    values = values[np.isfinite(values)]
+    if len(pos) == 0 or len(neg) == 0 or len(values) == 0:
+        return [], []
+    lo, hi = values.min(), values.max()
+    roc, prc = [], []
+    for t in lo + (hi - lo) / (AUC_THRESHOLDS - 2) * np.arange(AUC_THRESHOLDS):
+        tp, fp = int((pos > t).sum()), int((neg > t).sum())
+        roc.append((fp / len(neg), tp / len(pos)))
+        if tp + fp:
+            prc.append((tp / len(pos), tp / (tp + fp)))
+    return _first_per_x(roc), _first_per_x(prc)
+
+
+def paper_auc(positives: list[float], negatives: list[float]) -> tuple[float | None, float | None]:
+    """(AUC-ROC, AUC-PRC): trapezoidal areas under paper_curves; None where there is no curve."""
+    return tuple(float(np.trapezoid([y for _, y in pts], [x for x, _ in pts])) if pts else None
+                 for pts in paper_curves(positives, negatives))
+
+
+class Evaluation:
+    """Alarms and metrics of every monitor of a scored run."""
+
+    def __init__(self, episodes: pd.DataFrame, scores: pd.DataFrame, margin: float = THRESHOLD_MARGIN):
+        self.episodes, self.margin = episodes.reset_index(drop=True), margin
+        self.filtered = {}  # (monitor, dataset, episode_index) -> filtered scores in frame order
+        for (monitor, dataset, index), rows in scores.sort_values("frame_index").groupby(["monitor", "dataset", "episode_index"]):
+            self.filtered[monitor, dataset, int(index)] = rows["score_filtered"].to_numpy(np.float64)
+        self.monitors = list(dict.fromkeys(scores["monitor"]))
+        self.circuits = sorted(set(self.episodes.loc[self.episodes["group"] != "threshold", "circuit"]))
+        self.thresholds = {m: self.threshold(m) for m in self.monitors}
+
+    def _scores(self, monitor: str, episode) -> np.ndarray:
+        key = (monitor, episode["dataset"], int(episode["episode_index"]))
+        if key not in self.filtered:
+            raise MarmotError(f"scores.parquet: no scores of monitor {monitor} for episode {key[1]}/{key[2]}")
+        return self.filtered[key]
+
+    def threshold(self, monitor: str) -> float | None:
+        """margin x the largest filtered score over every frame of the threshold recordings."""
+        rows = self.episodes[self.episodes["group"] == "threshold"]
+        if rows.empty:
+            return None
+        return float(self.margin * max(self._scores(monitor, e).max() for _, e in rows.iterrows()))
+
+    def select(self, circuit: str, group: str, misbehaved: bool | None = None) -> pd.DataFrame:
+        e = self.episodes
+        mask = (e["circuit"] == circuit) & (e["group"] == group)
+        if misbehaved is not None:
+            mask &= e["misbehaved"] == misbehaved
+        return e[mask]
+
+    def maxima(self, monitor: str, rows: pd.DataFrame, reaction_frames: int = 0) -> list[float]:
+        return [recording_maximum(self._scores(monitor, e), counted_frames(e, reaction_frames)) for _, e in rows.iterrows()]
+
+    def alarms(self, monitor: str, rows: pd.DataFrame) -> int:
+        """Recordings with an alarm (filtered score > threshold) in a counted frame."""
+        t = self.thresholds[monitor]
+        return 0 if t is None else int(sum(m > t for m in self.maxima(monitor, rows)))
+
+    def results(self) -> list[dict]:
+        rows = []
+        for monitor in self.monitors:
+            for circuit in self.circuits:
+                nominal = self.select(circuit, "nominal")
+                fp = self.alarms(monitor, nominal)
+                tn = len(nominal) - fp
+                base = {"monitor": monitor, "circuit": circuit}
+                rows.append(_row(base, "nominal", False, len(nominal), fp=fp, tn=tn))
+                negatives = self.maxima(monitor, nominal)
+                for group in ANOMALY_GROUPS:
+                    mis, non = self.select(circuit, group, True), self.select(circuit, group, False)
+                    tp = self.alarms(monitor, mis)
+                    auc = paper_auc(self.maxima(monitor, mis), negatives)
+                    rows.append(_row(base, group, True, len(mis), tp=tp, fn=len(mis) - tp, fp=fp, tn=tn, auc=auc))
+                    fp_non = self.alarms(monitor, non)
+                    auc_non = paper_auc(self.maxima(monitor, mis), self.maxima(monitor, non))
+                    rows.append(_row(base, group, False, len(non), fp=fp_non, tn=len(non) - fp_non, auc=auc_non))
+        return rows
+
+    def reaction(self) -> list[dict]:
+        """AUC-PRC of misbehaving recordings against the nominal ones, alarms needed r frames early."""
+        rows = []
+        for monitor in self.monitors:
+            for circuit in self.circuits:
+                negatives = self.maxima(monitor, self.select(circuit, "nominal"))
+                for group in ANOMALY_GROUPS:
+                    mis = self.select(circuit, group, True)
+                    for r in REACTION_FRAMES:
+                        rows.append({"monitor": monitor, "circuit": circuit, "group": group, "reaction_frames": r,
+                                     "auc_prc": paper_auc(self.maxima(monitor, mis, r), negatives)[1]})
+        return rows
+
+
+def _row(base: dict, group: str, misbehaved: bool, episodes: int, *, tp=None, fn=None, fp=None, tn=None, auc=(None, None)) -> dict:
+    """One results row of SPEC §8; what a row kind does not define stays null."""
+    fpr = _ratio(fp, fp + tn)
+    defined = tp is not None and tp + fn > 0  # no misbehaving recording: nothing to detect, nothing to rate
+    tpr = _ratio(tp, tp + fn) if defined else None
+    precision = _ratio(tp, tp + fp) if defined else None
+    f1 = _ratio(2 * tp, 2 * tp + fp + fn) if defined else None  # = 2PR/(P+R), and 0 when nothing is detected
+    return {**base, "group": group, "misbehaved": misbehaved, "episodes": episodes, "tp": tp, "fn": fn, "fp": fp,
+            "tn": tn, "fpr": fpr, "tpr": tpr, "precision": precision, "f1": f1, "auc_roc": auc[0], "auc_prc": auc[1]}
+
+
+def episode_counts(episodes: pd.DataFrame) -> list[dict]:
+    """Recordings per (circuit, group, aim, outcome): what each cell of the tables rests on."""
+    e = episodes.assign(target=episodes["target"].fillna("-"))
+    counts = e.groupby(["circuit", "group", "target", "misbehaved"]).size().reset_index(name="episodes")
+    return [{k: (v.item() if hasattr(v, "item") else v) for k, v in row.items()} for row in counts.to_dict("records")]
+
+
+def compute_metrics(episodes: pd.DataFrame, scores: pd.DataFrame, cost: dict | None = None,
+                    margin: float = THRESHOLD_MARGIN) -> dict:
+    """metrics.json (SPEC §8) from the two result tables (and the measured cost)."""
+    ev = Evaluation(episodes, scores, margin)
+    cost = cost or {}
+    return {"protocol": "per_recording", "threshold_margin": margin, "thresholds": ev.thresholds,
+            "results": ev.results(), "reaction": ev.reaction(),
+            "cost": [{"monitor": m, **cost[m]} for m in ev.monitors if m in cost],
+            "episodes": episode_counts(episodes)}

@@ -1,0 +1,127 @@
+"""RUN/report.md: the paper's tables for one run (Tables 3-8 of the paper's LeoRover case), with
+the best value of each column in bold as the paper marks it, episode counts and the plots."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pandas as pd
+
+from marmot_hub.evaluation.plots import GROUP_TITLES
+from marmot_hub.evaluation.protocol import ANOMALY_GROUPS, REACTION_FRAMES
+
+GROUP_SHORT = {"external_filter": "Ext. filter", "external_environmental": "Ext. environmental", "internal": "Internal"}
+
+
+def _fmt(v, digits=2):
+    return "–" if v is None or pd.isna(v) else f"{v:.{digits}f}"
+
+
+def _table(header: list[str], rows: list[list], best: dict[int, str] | None = None) -> str:
+    """Markdown table; `best` maps a column to 'max' or 'min': its best value(s) in bold."""
+    best = best or {}
+    cells = [[_fmt(v) if not isinstance(v, str) else v for v in row] for row in rows]
+    for col, how in best.items():
+        values = [row[col] for row in rows if row[col] is not None and not isinstance(row[col], str) and not pd.isna(row[col])]
+        if values:
+            target = _fmt(max(values) if how == "max" else min(values))
+            for row, out in zip(rows, cells):
+                if out[col] == target:
+                    out[col] = f"**{out[col]}**"
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    return "\n".join(lines + ["| " + " | ".join(c) + " |" for c in cells])
+
+
+def _lookup(results: pd.DataFrame, monitor, circuit, group, misbehaved) -> dict:
+    r = results[(results["monitor"] == monitor) & (results["circuit"] == circuit) & (results["group"] == group)
+                & (results["misbehaved"] == misbehaved)]
+    return r.iloc[0].to_dict() if len(r) else {}
+
+
+def _count(counts: pd.DataFrame, circuit, group, misbehaved) -> int:
+    c = counts[(counts["circuit"] == circuit) & (counts["group"] == group) & (counts["misbehaved"] == misbehaved)]
+    return int(c["episodes"].sum())
+
+
+def render_report(metrics: dict, plots: list[Path], run: Path) -> str:
+    results, counts = pd.DataFrame(metrics["results"]), pd.DataFrame(metrics["episodes"])
+    reaction = pd.DataFrame(metrics["reaction"])
+    monitors = list(metrics["thresholds"])
+    circuits = sorted(results["circuit"].unique())
+    out = [f"# MarMot benchmark report: `{Path(run).name}`", "",
+           "Per-recording protocol of the paper's LeoRover case (SPEC §10): one threshold per monitor, "
+           f"{metrics['threshold_margin']} x the largest AR-filtered score of the threshold recordings; "
+           "an alarm when a filtered score exceeds it. Best values in bold. `–`: undefined (no recording in the cell).", ""]
+
+    out += ["## Recordings", "", "Every episode is filed by what happened in the closed loop: *misbehaving* when it "
+            "left the road. *Aimed at* is the set its configuration was meant for (the paper's severities).", ""]
+    rows = [[r["circuit"], r["group"], r["target"], "misbehaving" if r["misbehaved"] else "non-misbehaving", str(r["episodes"])]
+            for r in metrics["episodes"]]
+    out += [_table(["circuit", "group", "aimed at", "outcome", "episodes"], rows), ""]
+    empty = [f"{c} / {GROUP_SHORT[g]} / {'misbehaving' if m else 'non-misbehaving'}"
+             for c in circuits for g in ANOMALY_GROUPS for m in (True, False) if _count(counts, c, g, m) == 0]
+    if empty:
+        out += ["**Empty cells** (no drive of this run produced the outcome; nothing was forced): " + "; ".join(empty) + ".", ""]
+
+    out += ["## Thresholds", "", _table(["monitor", "threshold"], [[m, _fmt(metrics["thresholds"][m], 5)] for m in monitors]), ""]
+
+    for circuit in circuits:
+        n = {g: _count(counts, circuit, g, True) for g in ANOMALY_GROUPS}
+        out += [f"## Effectiveness (RQ1, RQ2): {circuit}", "",
+                f"Nominal FPR over {_count(counts, circuit, 'nominal', False)} nominal recordings; TPR, precision and F1 "
+                "over the misbehaving recordings of each group (" + ", ".join(f"{GROUP_SHORT[g]} {n[g]}" for g in ANOMALY_GROUPS) + ").", ""]
+        header, rows, best = ["monitor", "Nominal FPR"], [], {1: "min"}
+        for g in ANOMALY_GROUPS:
+            header += [f"{GROUP_SHORT[g]} TPR", "Prec.", "F1"]
+        for k in range(2, 2 + 3 * len(ANOMALY_GROUPS)):
+            best[k] = "max"
+        for m in monitors:
+            row = [m, _lookup(results, m, circuit, "nominal", False).get("fpr")]
+            for g in ANOMALY_GROUPS:
+                r = _lookup(results, m, circuit, g, True)
+                row += [r.get("tpr"), r.get("precision"), r.get("f1")]
+            rows.append(row)
+        out += [_table(header, rows, best), ""]
+
+        out += [f"## AUC (paper method): {circuit}", "", "Misbehaving recordings of each group against the circuit's nominal ones.", ""]
+        header, rows = ["monitor"] + [f"{GROUP_SHORT[g]} {k}" for g in ANOMALY_GROUPS for k in ("AUC-ROC", "AUC-PRC")], []
+        for m in monitors:
+            rows.append([m] + [_lookup(results, m, circuit, g, True).get(k) for g in ANOMALY_GROUPS for k in ("auc_roc", "auc_prc")])
+        out += [_table(header, rows, {k: "max" for k in range(1, len(header))}), ""]
+
+    for circuit in circuits:
+        out += [f"## Reaction (RQ4): {circuit}", "", "AUC-PRC when the alarm must come the given number of frames before the "
+                "first OOB frame (10 frames = 1 s).", ""]
+        for g in ANOMALY_GROUPS:
+            header = ["monitor"] + [str(r) for r in REACTION_FRAMES]
+            rows = []
+            for m in monitors:
+                r = reaction[(reaction["monitor"] == m) & (reaction["circuit"] == circuit) & (reaction["group"] == g)]
+                rows.append([m] + [r.loc[r["reaction_frames"] == f, "auc_prc"].iloc[0] if len(r) else None for f in REACTION_FRAMES])
+            out += [f"**{GROUP_TITLES[g]}** ({_count(counts, circuit, g, True)} misbehaving)", "",
+                    _table(header, rows, {k: "max" for k in range(1, len(header))}), ""]
+
+    for circuit in circuits:
+        out += [f"## Misbehaving vs non-misbehaving (RQ5): {circuit}", "", "FPR: alarms on the group's non-misbehaving "
+                "recordings; AUCs separate its misbehaving recordings (positives) from its non-misbehaving ones.", ""]
+        header, rows, best = ["monitor"], [], {}
+        for g in ANOMALY_GROUPS:
+            header += [f"{GROUP_SHORT[g]} FPR ({_count(counts, circuit, g, False)})", "AUC-ROC", "AUC-PRC"]
+        for i in range(len(ANOMALY_GROUPS)):
+            best.update({1 + 3 * i: "min", 2 + 3 * i: "max", 3 + 3 * i: "max"})
+        for m in monitors:
+            row = [m]
+            for g in ANOMALY_GROUPS:
+                r = _lookup(results, m, circuit, g, False)
+                row += [r.get("fpr"), r.get("auc_roc"), r.get("auc_prc")]
+            rows.append(row)
+        out += [_table(header, rows, best), ""]
+
+    if metrics["cost"]:
+        out += ["## Cost (RQ3)", "", "Online, one frame at a time on this machine's CPU, the source inference included. "
+                "The rover's budget is 100 ms per frame (10 FPS); the paper measured ~90 ms for an MR monitor on the rover.", ""]
+        rows = [[c["monitor"], _fmt(c["ms_per_frame"], 3), _fmt(c["cpu_percent"], 0), _fmt(c["rss_mb"], 0)] for c in metrics["cost"]]
+        out += [_table(["monitor", "ms per frame", "CPU %", "RSS MB"], rows), ""]
+
+    out += ["## Plots", ""] + [f"![{p.stem}](plots/{p.name})" for p in plots] + [""]
+    return "\n".join(out)

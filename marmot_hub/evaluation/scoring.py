@@ -1,0 +1,142 @@
+"""`marmot score`: every monitor on every evaluation episode of a run (SPEC §7).
+
+Reads the run's evaluation datasets and models, writes RUN/episodes.parquet, RUN/scores.parquet
+and RUN/cost.json. Each dataset's scores are kept in RUN/.scores/ once complete, so an interrupted
+scoring resumes with the next dataset. The driving model's recorded command (`action`) is the
+MR monitors' source output: the rover computed it anyway, so only follow-ups need inference.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+from tqdm import tqdm
+
+from marmot_hub.datasets import iter_episodes, read_episodes
+from marmot_hub.errors import MarmotError
+from marmot_hub.files import write_json_atomic, write_parquet_atomic
+from marmot_hub.monitors import MONITOR_NAMES, MetamorphicMonitor, MonitorContext, ar_filter, build_monitor, checked_scores, get_mr
+from marmot_hub.monitors.cost import online_cost
+
+MR_NAMES = ("MR1", "MR2", "MR3", "MR4", "MR5")
+EPISODE_COLUMNS = ["dataset", "episode_index", "circuit", "group", "anomaly", "severity", "onset_frame", "oob_frame",
+                   "misbehaved", "num_frames", "driver", "target", "seed"]
+PARTS = ".scores"
+COST_FRAMES = 30
+
+
+def evaluation_datasets(run: Path) -> list[Path]:
+    """The run's recorded datasets other than the training ones."""
+    roots = sorted(p.parent.parent for p in (Path(run) / "datasets").glob("*/meta/info.json"))
+    found = [r for r in roots if not r.name.startswith("training-")]
+    if not found:
+        raise MarmotError(f"{Path(run) / 'datasets'}: no evaluation datasets (run `marmot benchmark` or record them first)")
+    return found
+
+
+def episodes_table(run: Path) -> pd.DataFrame:
+    """One row per evaluation episode (SPEC §7), from the datasets' own annotations."""
+    rows = []
+    for root in evaluation_datasets(run):
+        for a in read_episodes(root):
+            missing = [k for k in ("group", "circuit", "oob_frame", "num_frames", "seed") if k not in a]
+            if missing:
+                raise MarmotError(f"{root}: episode {a['episode_index']}: annotation lacks {', '.join(missing)}")
+            rows.append({"dataset": root.name, "misbehaved": a["oob_frame"] is not None,
+                         **{k: a.get(k) for k in EPISODE_COLUMNS if k not in ("dataset", "misbehaved")}})
+    table = pd.DataFrame(rows, columns=EPISODE_COLUMNS)
+    table["severity"] = table["severity"].map(lambda v: None if v is None else str(v))
+    for column in ("onset_frame", "oob_frame"):
+        table[column] = table[column].astype("Int64")
+    return table
+
+
+class DriverMonitors:
+    """The monitors watching one driving model, built once; all five MRs go through one batched
+    MetamorphicMonitor (each relation keeps its own random stream, so its scores are the ones
+    the single-MR monitor gives)."""
+
+    def __init__(self, specs: list[str], context: MonitorContext):
+        mrs = [s for s in specs if s in MR_NAMES]
+        self.suite = MetamorphicMonitor(context.load(context.driver), [get_mr(n) for n in mrs]) if mrs else None
+        self.others = [build_monitor(s, context) for s in specs if s not in MR_NAMES]
+
+    @property
+    def names(self) -> list[str]:
+        return [r.name for r in (self.suite.relations if self.suite else [])] + [m.name for m in self.others]
+
+    def score(self, frames: np.ndarray, actions: np.ndarray, seed: int, episode: str) -> dict[str, np.ndarray]:
+        """Raw scores of one episode by monitor name, checked (NaN or a wrong length is an error)."""
+        out = {}
+        if self.suite is not None:
+            columns = self.suite.score(frames, actions, seed).reshape(len(frames), -1)
+            out = {r.name: columns[:, i] for i, r in enumerate(self.suite.relations)}
+        for monitor in self.others:
+            try:
+                out[monitor.name] = monitor.score(frames, actions, seed)
+            except MarmotError:
+                raise
+            except Exception as exc:
+                raise MarmotError(f"monitor {monitor.name}, episode {episode}: {type(exc).__name__}: {exc}") from None
+        return {name: checked_scores(name, s, len(frames), episode) for name, s in out.items()}
+
+
+def score_dataset(root: Path, specs: list[str], models: Path, cache: dict) -> pd.DataFrame:
+    """Scores (SPEC §7) of every episode of one dataset by the given monitors."""
+    parts = []
+    for annotation, frames in tqdm(iter_episodes(root), total=len(read_episodes(root)), desc=f"score {root.name}",
+                                   unit="episode", leave=False):
+        driver = annotation.get("driver", "leorover-dnn")
+        if driver not in cache:
+            cache.clear()  # one driver's monitors in memory at a time (datasets are grouped by driver)
+            cache[driver] = DriverMonitors(specs, MonitorContext(models, driver))
+        episode = f"{root.name}/{annotation['episode_index']}"
+        for name, raw in cache[driver].score(frames["image"], frames["action"], annotation["seed"], episode).items():
+            parts.append(pd.DataFrame({"monitor": name, "dataset": root.name, "episode_index": annotation["episode_index"],
+                                       "frame_index": frames["frame_index"], "score": raw, "score_filtered": ar_filter(raw)}))
+    return pd.concat(parts, ignore_index=True)
+
+
+def measure_cost(specs: list[str], run: Path, frames: np.ndarray) -> dict[str, dict]:
+    """Online cost of each monitor watching the original driving model, one frame at a time."""
+    context, cost = MonitorContext(Path(run) / "models"), {}
+    for spec in specs:
+        monitor = build_monitor(spec, context)
+        monitor.start_episode(0)
+        cost[monitor.name] = online_cost(monitor.score_frame, frames[:COST_FRAMES])
+    return cost
+
+
+def score_run(run: Path, specs: list[str] = list(MONITOR_NAMES)) -> pd.DataFrame:
+    """Score the run's evaluation episodes with `specs` (names or module:factory); merges into
+    RUN/scores.parquet, replacing earlier scores of the same monitors. Returns the scores."""
+    run = Path(run)
+    episodes = episodes_table(run)
+    parts_dir = run / PARTS / "-".join(sorted(s.replace(":", "_").replace("/", "_") for s in specs))
+    parts_dir.mkdir(parents=True, exist_ok=True)
+    cache, scored = {}, []
+    roots = evaluation_datasets(run)
+    for root in tqdm(roots, desc="score", unit="dataset"):
+        part = parts_dir / f"{root.name}.parquet"
+        if not part.is_file():
+            write_parquet_atomic(score_dataset(root, specs, run / "models", cache), part)
+        scored.append(pd.read_parquet(part))
+    new = pd.concat(scored, ignore_index=True)
+    cache.clear()
+    first = next(iter_episodes(next(r for r in roots if r.name.startswith(("threshold", "nominal")))))[1]["image"]
+    cost_file = run / "cost.json"
+    cost = json.loads(cost_file.read_text()) if cost_file.is_file() else {}
+    cost.update(measure_cost(specs, run, first))
+    scores_file = run / "scores.parquet"
+    if scores_file.is_file():
+        old = pd.read_parquet(scores_file)
+        new = pd.concat([old[~old["monitor"].isin(new["monitor"].unique())], new], ignore_index=True)
+    write_parquet_atomic(episodes, run / "episodes.parquet")
+    write_parquet_atomic(new, scores_file)
+    write_json_atomic(cost_file, cost)
+    shutil.rmtree(parts_dir, ignore_errors=True)
+    return new

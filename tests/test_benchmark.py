@@ -1,0 +1,146 @@
+"""`marmot benchmark --preset smoke` end to end: every stage, its outputs, caching, recomputable
+metrics, closed-loop OOBs, user monitors and one-line errors."""
+
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from marmot_hub.datasets import iter_episodes, read_episodes
+from marmot_hub.evaluation import compute_metrics
+from marmot_hub.evaluation.protocol import ANOMALY_GROUPS, REACTION_FRAMES
+from marmot_hub.monitors import MONITOR_NAMES
+from marmot_hub.record import scenario_from_record
+from marmot_hub.sim.drivers import ModelDriver
+from marmot_hub.sim.episode import run_episode
+from test_cli import error_line, marmot
+
+TESTS = Path(__file__).resolve().parent
+pytestmark = pytest.mark.slow
+
+
+@pytest.fixture(scope="module")
+def smoke(tmp_path_factory):
+    run = tmp_path_factory.mktemp("benchmark") / "run"
+    code, out, err = marmot("benchmark", "--preset", "smoke", "--out", str(run))
+    assert code == 0, err[-3000:]
+    return run, out
+
+
+def test_every_output_is_there_and_well_formed(smoke):
+    run, out = smoke
+    for stage in ("record", "train", "evalrecord", "score", "evaluate"):
+        assert (run / ".stages" / f"{stage}.json").is_file()
+        assert stage in out
+    episodes = pd.read_parquet(run / "episodes.parquet")
+    assert list(episodes.columns[:10]) == ["dataset", "episode_index", "circuit", "group", "anomaly", "severity",
+                                           "onset_frame", "oob_frame", "misbehaved", "num_frames"]
+    assert set(episodes["group"]) == {"threshold", "nominal", *ANOMALY_GROUPS}
+    assert (episodes["misbehaved"] == episodes["oob_frame"].notna()).all()
+    scores = pd.read_parquet(run / "scores.parquet")
+    assert list(scores.columns) == ["monitor", "dataset", "episode_index", "frame_index", "score", "score_filtered"]
+    assert set(scores["monitor"]) == set(MONITOR_NAMES)
+    assert np.isfinite(scores[["score", "score_filtered"]].to_numpy()).all()
+    per_episode = scores.groupby(["monitor", "dataset", "episode_index"]).size()
+    frames = episodes.set_index(["dataset", "episode_index"])["num_frames"]
+    for (monitor, dataset, index), n in per_episode.items():
+        assert n == frames[dataset, index], (monitor, dataset, index)
+    assert len(per_episode) == len(MONITOR_NAMES) * len(episodes)
+    metrics = json.loads((run / "metrics.json").read_text())
+    assert metrics["protocol"] == "per_recording" and set(metrics["thresholds"]) == set(MONITOR_NAMES)
+    circuits = sorted(set(episodes["circuit"]))
+    assert len(metrics["results"]) == len(MONITOR_NAMES) * len(circuits) * (1 + 2 * len(ANOMALY_GROUPS))
+    assert len(metrics["reaction"]) == len(MONITOR_NAMES) * len(circuits) * len(ANOMALY_GROUPS) * len(REACTION_FRAMES)
+    assert {c["monitor"] for c in metrics["cost"]} == set(MONITOR_NAMES)
+    report = (run / "report.md").read_text()
+    for circuit in circuits:
+        assert f"## Effectiveness (RQ1, RQ2): {circuit}" in report and f"## Misbehaving vs non-misbehaving (RQ5): {circuit}" in report
+    plots = sorted(p.name for p in (run / "plots").glob("*.png"))
+    assert {"cost.png", "nominal_scores.png", "reaction_internal.png", f"roc_pr_{circuits[0]}.png"} <= set(plots)
+    for name in plots:
+        assert f"plots/{name}" in report
+
+
+def test_a_rerun_skips_every_finished_stage(smoke):
+    run, _ = smoke
+    code, out, err = marmot("benchmark", "--preset", "smoke", "--out", str(run))
+    assert code == 0, err
+    assert all(f"{stage:>12}: cached" in out for stage in ("record", "train", "evalrecord", "score", "evaluate"))
+
+
+def test_metrics_are_recomputed_from_the_two_tables_alone(smoke):
+    run, _ = smoke
+    recomputed = compute_metrics(pd.read_parquet(run / "episodes.parquet"), pd.read_parquet(run / "scores.parquet"),
+                                 json.loads((run / "cost.json").read_text()))
+    assert json.loads(json.dumps(recomputed).replace("NaN", "null")) == json.loads((run / "metrics.json").read_text())
+
+
+def test_every_oob_replays_from_the_recorded_actions(smoke):
+    """The OOB frames come from the closed loop: the recorded commands, driven again through the
+    simulator with the episode's seed, leave the road at the same frame along the same path."""
+    run, _ = smoke
+    replayed = 0
+    for root in sorted((run / "datasets").iterdir()):
+        if root.name.startswith("training-"):
+            continue
+        for annotation, frames in iter_episodes(root):
+            if annotation["oob_frame"] is None and replayed:
+                continue
+            actions = iter(frames["action"])
+            episode = run_episode(scenario_from_record(annotation["scenario"]), ModelDriver(lambda frame: next(actions)),
+                                  seed=annotation["seed"])
+            assert episode.oob_frame == annotation["oob_frame"], (root.name, annotation["episode_index"])
+            assert np.array_equal(episode.frames["state"], frames["state"])
+            assert np.array_equal(episode.frames["oob"], frames["oob"])
+            replayed += 1
+    assert replayed >= 2
+
+
+def _copy(run: Path, tmp_path: Path) -> Path:
+    copy = tmp_path / "run"
+    shutil.copytree(run, copy)
+    return copy
+
+
+def test_a_user_monitor_is_scored_and_reported_beside_the_built_in_ones(smoke, tmp_path):
+    run = _copy(smoke[0], tmp_path)
+    before = pd.read_parquet(run / "scores.parquet")
+    code, out, err = marmot("evaluate", "--run", str(run), "--monitor", "tape_monitor:build", cwd=TESTS)
+    assert code == 0, err
+    after = pd.read_parquet(run / "scores.parquet")
+    assert set(after["monitor"]) == set(MONITOR_NAMES) | {"TapeCoverage"}
+    pd.testing.assert_frame_equal(after[after["monitor"] != "TapeCoverage"].reset_index(drop=True), before)
+    metrics = json.loads((run / "metrics.json").read_text())
+    assert "TapeCoverage" in metrics["thresholds"] and "| TapeCoverage |" in (run / "report.md").read_text()
+    assert not any(run.glob("datasets/*/meta/*.tmp"))
+
+
+@pytest.mark.parametrize("monitor, needle", [
+    ("NoSuchMonitor", "unknown monitor 'NoSuchMonitor'"),
+    ("no_such_module:build", "cannot import factory"),
+    ("tape_monitor:build_exploding", "monitor Exploding, episode"),
+])
+def test_bad_monitors_exit_2_and_write_nothing(smoke, tmp_path, monitor, needle):
+    run = _copy(smoke[0], tmp_path)
+    before = (run / "scores.parquet").read_bytes(), (run / "metrics.json").read_bytes()
+    code, _, err = marmot("evaluate", "--run", str(run), "--monitor", monitor, cwd=TESTS)
+    assert code == 2 and needle in error_line(err)
+    assert before == ((run / "scores.parquet").read_bytes(), (run / "metrics.json").read_bytes())
+
+
+def test_evaluate_without_scores_exits_2(smoke, tmp_path):
+    run = _copy(smoke[0], tmp_path)
+    (run / "scores.parquet").unlink()
+    code, _, err = marmot("evaluate", "--run", str(run))
+    assert code == 2 and "scores.parquet: missing" in error_line(err)
+
+
+def test_evaluation_annotations_say_who_drove_and_what_happened(smoke):
+    run, _ = smoke
+    for root in (run / "datasets").glob("internal-*"):
+        for e in read_episodes(root):
+            assert e["driver"].startswith("mutant-") and e["onset_frame"] == 0
+            assert e["misbehaved"] == (e["oob_frame"] is not None) and e["target"] in ("misbehaving", "non_misbehaving")
