@@ -127,7 +127,8 @@ def test_bad_monitors_exit_2_and_write_nothing(smoke, tmp_path, monitor, needle)
     run = _copy(smoke[0], tmp_path)
     before = (run / "scores.parquet").read_bytes(), (run / "metrics.json").read_bytes()
     code, _, err = marmot("evaluate", "--run", str(run), "--monitor", monitor, cwd=TESTS)
-    assert code == 2 and needle in error_line(err)
+    last = err.strip().splitlines()[-1]  # after the progress bars of what was scored before the failure
+    assert code == 2 and last.startswith("marmot evaluate: error: ") and needle in last
     assert before == ((run / "scores.parquet").read_bytes(), (run / "metrics.json").read_bytes())
 
 

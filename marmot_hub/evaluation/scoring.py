@@ -116,6 +116,9 @@ def score_run(run: Path, specs: list[str] = list(MONITOR_NAMES)) -> pd.DataFrame
     RUN/scores.parquet, replacing earlier scores of the same monitors. Returns the scores."""
     run = Path(run)
     episodes = episodes_table(run)
+    for spec in specs:  # a name or import that fails does so before any work
+        if spec not in MR_NAMES:
+            build_monitor(spec, MonitorContext(run / "models"))
     parts_dir = run / PARTS / "-".join(sorted(s.replace(":", "_").replace("/", "_") for s in specs))
     parts_dir.mkdir(parents=True, exist_ok=True)
     cache, scored = {}, []
