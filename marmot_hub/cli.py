@@ -109,6 +109,30 @@ def cmd_evaluate(args):
     print(f"{len(metrics['thresholds'])} monitors evaluated: {args.run / 'metrics.json'}, {args.run / 'report.md'}")
 
 
+def cmd_publish(args):
+    from marmot_hub.hub import publish_run
+
+    if not args.run.is_dir():
+        raise MarmotError(f"{args.run}: no such run folder")
+    for p in publish_run(args.run, args.to, args.namespace):
+        state = "new revision" if p["new_revision"] else "unchanged"
+        print(f"{p['repo_type']:>7} {p['repo_id']} @ {p['revision'][:12]} ({state})")
+
+
+def cmd_pull(args):
+    from marmot_hub.hub import pull
+
+    record = pull(args.repo_id, args.source, args.out, args.revision, args.repo_type)
+    print(f"{record['repo_type']} {record['repo_id']} @ {record['revision']} -> {args.out}")
+
+
+def cmd_import(args):
+    from marmot_hub.importers import IMPORTERS
+
+    for path in IMPORTERS[args.layout](args.src, _writable_dir(args.out)):
+        print(path)
+
+
 def cmd_benchmark(args):
     from marmot_hub.pipeline import run_benchmark
 
@@ -163,6 +187,26 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--monitor", action="append", default=[], metavar="MODULE:FACTORY",
                    help="also score and evaluate a user monitor (repeatable)")
     p.set_defaults(func=cmd_evaluate)
+
+    p = sub.add_parser("publish", help="publish a run's datasets, models (with cards) and results to a hub")
+    p.add_argument("--run", required=True, type=Path, help="run folder")
+    p.add_argument("--to", required=True, metavar="{local:PATH,hf:NAMESPACE}")
+    p.add_argument("--namespace", help="repository namespace (default: marmot, or the hf: namespace)")
+    p.set_defaults(func=cmd_publish)
+
+    p = sub.add_parser("pull", help="fetch a dataset or model from a hub into a new folder")
+    p.add_argument("repo_id", metavar="REPO_ID", help="NAMESPACE/NAME")
+    p.add_argument("--from", dest="source", required=True, metavar="{local:PATH,hf}")
+    p.add_argument("--out", required=True, type=Path)
+    p.add_argument("--revision", help="revision (or unique prefix); default: the newest")
+    p.add_argument("--repo-type", choices=["dataset", "model"], help="needed only where both exist")
+    p.set_defaults(func=cmd_pull)
+
+    p = sub.add_parser("import", help="convert a published raw recording layout into LeRobot datasets")
+    p.add_argument("layout", choices=["marmot-zenodo", "udacity-ase22"])
+    p.add_argument("src", type=Path, metavar="SRC")
+    p.add_argument("--out", required=True, type=Path)
+    p.set_defaults(func=cmd_import)
 
     p = sub.add_parser("benchmark", help="run every stage of the benchmark (cached)")
     p.add_argument("--preset", required=True)

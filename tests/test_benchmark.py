@@ -22,14 +22,6 @@ TESTS = Path(__file__).resolve().parent
 pytestmark = pytest.mark.slow
 
 
-@pytest.fixture(scope="module")
-def smoke(tmp_path_factory):
-    run = tmp_path_factory.mktemp("benchmark") / "run"
-    code, out, err = marmot("benchmark", "--preset", "smoke", "--out", str(run))
-    assert code == 0, err[-3000:]
-    return run, out
-
-
 def test_every_output_is_there_and_well_formed(smoke):
     run, out = smoke
     for stage in ("record", "train", "evalrecord", "score", "evaluate"):

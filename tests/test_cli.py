@@ -23,7 +23,8 @@ def marmot(*args, cwd=None):
 
 
 def error_line(stderr: str) -> str:
-    lines = [line for line in stderr.splitlines() if line.strip() and "torchcodec" not in line.lower()]
+    lines = [line for line in stderr.replace("\r", "\n").splitlines()
+             if line.strip() and "torchcodec" not in line.lower() and "%|" not in line]  # tqdm bars are progress, not errors
     assert len(lines) == 1, stderr
     return lines[0]
 

@@ -29,7 +29,7 @@ def _decode(path: Path, table, rows: np.ndarray) -> dict[str, np.ndarray]:
 
     return {
         "image": images,
-        "state": column("observation.state", np.float32),
+        "state": column("observation.state", np.float32).reshape(len(rows), -1),
         "action": column("action", np.float32),
         "anomaly": column("anomaly", bool).reshape(-1),
         "oob": column("oob", bool).reshape(-1),
