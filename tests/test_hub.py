@@ -54,8 +54,8 @@ def test_cards_parse_and_carry_the_results(published):
     (folder,) = (hub / "models" / "marmot" / "leorover-dnn" / "revisions").iterdir()
     card = ModelCard.load(folder / "README.md")
     assert yaml.safe_load((folder / "README.md").read_text().split("---")[1])["model-index"]
-    got = {(r.task_name, r.dataset_name, r.dataset_config, r.metric_type): r.metric_value for r in card.data.eval_results}
-    want = {(r["monitor"], f"{r['group']} {r['circuit']}", "misbehaving" if r["misbehaved"] else "non-misbehaving", k): r[k]
+    got = {(r.metric_name, r.dataset_name, r.dataset_config, r.metric_type): r.metric_value for r in card.data.eval_results}
+    want = {(f"{r['monitor']} {k}", f"{r['group']} {r['circuit']}", "misbehaving" if r["misbehaved"] else "non-misbehaving", k): r[k]
             for r in metrics["results"] for k in ("tpr", "fpr", "precision", "f1", "auc_roc", "auc_prc") if r[k] is not None}
     assert got == pytest.approx(want)
     (mutant,) = (hub / "models" / "marmot" / "mutant-hlr-0.02-1" / "revisions").iterdir()

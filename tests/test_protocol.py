@@ -150,3 +150,12 @@ def test_metrics_match_an_independent_implementation():
                 assert row[key] == pytest.approx(want[key]), (m, g, mis, key)
         assert (row["auc_roc"], row["auc_prc"]) == pytest.approx(want["auc"]), (m, g, mis)
         assert all(math.isfinite(v) for v in want["auc"])
+
+
+def test_exact_areas_beside_the_paper_ones():
+    metrics = compute_metrics(*_tables(HAND_CASE))
+    mis = _row(metrics, "external_filter", True)
+    # positives [2.0, 0.3, none counted] vs negatives [0.5, 1.2]: pairs won 2 of 6
+    assert mis["auc_roc_rank"] == pytest.approx(2 / 6)
+    # ranked 2.0 (pos), 1.2, 0.5, 0.3 (pos): AP = 1/3 * 1 + 1/3 * 2/4
+    assert mis["average_precision"] == pytest.approx(1 / 3 + 1 / 6)

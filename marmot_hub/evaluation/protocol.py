@@ -73,6 +73,22 @@ def paper_auc(positives: list[float], negatives: list[float]) -> tuple[float | N
                  for pts in paper_curves(positives, negatives))
 
 
+def exact_auc(positives: list[float], negatives: list[float]) -> tuple[float | None, float | None]:
+    """(rank-based ROC-AUC, average precision): the exact areas, reported beside the paper's
+    (never instead). A positive with no counted frame ranks below everything."""
+    pos = np.nan_to_num(np.asarray(positives, float), nan=-np.inf)
+    neg = np.asarray(negatives, float)
+    if len(pos) == 0 or len(neg) == 0:
+        return None, None
+    roc = float(((pos[:, None] > neg[None, :]).sum() + 0.5 * (pos[:, None] == neg[None, :]).sum()) / (len(pos) * len(neg)))
+    ap, found = 0.0, 0
+    for t in np.unique(pos[np.isfinite(pos)])[::-1]:  # each distinct positive score, highest first
+        tp, fp = int((pos >= t).sum()), int((neg >= t).sum())
+        ap += (tp - found) / len(pos) * tp / (tp + fp)
+        found = tp
+    return roc, ap
+
+
 class Evaluation:
     """Alarms and metrics of every monitor of a scored run."""
 
@@ -125,12 +141,12 @@ class Evaluation:
                 negatives = self.maxima(monitor, nominal)
                 for group in ANOMALY_GROUPS:
                     mis, non = self.select(circuit, group, True), self.select(circuit, group, False)
-                    tp = self.alarms(monitor, mis)
-                    auc = paper_auc(self.maxima(monitor, mis), negatives)
-                    rows.append(_row(base, group, True, len(mis), tp=tp, fn=len(mis) - tp, fp=fp, tn=tn, auc=auc))
-                    fp_non = self.alarms(monitor, non)
-                    auc_non = paper_auc(self.maxima(monitor, mis), self.maxima(monitor, non))
-                    rows.append(_row(base, group, False, len(non), fp=fp_non, tn=len(non) - fp_non, auc=auc_non))
+                    tp, positives = self.alarms(monitor, mis), self.maxima(monitor, mis)
+                    rows.append(_row(base, group, True, len(mis), tp=tp, fn=len(mis) - tp, fp=fp, tn=tn,
+                                     auc=paper_auc(positives, negatives), exact=exact_auc(positives, negatives)))
+                    fp_non, others = self.alarms(monitor, non), self.maxima(monitor, non)
+                    rows.append(_row(base, group, False, len(non), fp=fp_non, tn=len(non) - fp_non,
+                                     auc=paper_auc(positives, others), exact=exact_auc(positives, others)))
         return rows
 
     def reaction(self) -> list[dict]:
@@ -147,7 +163,8 @@ class Evaluation:
         return rows
 
 
-def _row(base: dict, group: str, misbehaved: bool, episodes: int, *, tp=None, fn=None, fp=None, tn=None, auc=(None, None)) -> dict:
+def _row(base: dict, group: str, misbehaved: bool, episodes: int, *, tp=None, fn=None, fp=None, tn=None,
+         auc=(None, None), exact=(None, None)) -> dict:
     """One results row of SPEC §8; what a row kind does not define stays null."""
     fpr = _ratio(fp, fp + tn)
     defined = tp is not None and tp + fn > 0  # no misbehaving recording: nothing to detect, nothing to rate
@@ -155,7 +172,8 @@ def _row(base: dict, group: str, misbehaved: bool, episodes: int, *, tp=None, fn
     precision = _ratio(tp, tp + fp) if defined else None
     f1 = _ratio(2 * tp, 2 * tp + fp + fn) if defined else None  # = 2PR/(P+R), and 0 when nothing is detected
     return {**base, "group": group, "misbehaved": misbehaved, "episodes": episodes, "tp": tp, "fn": fn, "fp": fp,
-            "tn": tn, "fpr": fpr, "tpr": tpr, "precision": precision, "f1": f1, "auc_roc": auc[0], "auc_prc": auc[1]}
+            "tn": tn, "fpr": fpr, "tpr": tpr, "precision": precision, "f1": f1, "auc_roc": auc[0], "auc_prc": auc[1],
+            "auc_roc_rank": exact[0], "average_precision": exact[1]}
 
 
 def episode_counts(episodes: pd.DataFrame) -> list[dict]:

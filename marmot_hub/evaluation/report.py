@@ -23,7 +23,7 @@ def _table(header: list[str], rows: list[list], best: dict[int, str] | None = No
     cells = [[_fmt(v) if not isinstance(v, str) else v for v in row] for row in rows]
     for col, how in best.items():
         values = [row[col] for row in rows if row[col] is not None and not isinstance(row[col], str) and not pd.isna(row[col])]
-        if values:
+        if values and len({_fmt(v) for v in values}) > 1:  # a column where all agree has no best
             target = _fmt(max(values) if how == "max" else min(values))
             for row, out in zip(rows, cells):
                 if out[col] == target:
@@ -87,6 +87,13 @@ def render_report(metrics: dict, plots: list[Path], run: Path) -> str:
         header, rows = ["monitor"] + [f"{GROUP_SHORT[g]} {k}" for g in ANOMALY_GROUPS for k in ("AUC-ROC", "AUC-PRC")], []
         for m in monitors:
             rows.append([m] + [_lookup(results, m, circuit, g, True).get(k) for g in ANOMALY_GROUPS for k in ("auc_roc", "auc_prc")])
+        out += [_table(header, rows, {k: "max" for k in range(1, len(header))}), ""]
+        out += ["Exact areas beside the paper's (rank-based ROC-AUC, average precision): with few recordings the "
+                "paper's 500-threshold method is coarse (one positive always gives AUC-PRC 0; the lowest recording is "
+                "never above a threshold).", ""]
+        header = ["monitor"] + [f"{GROUP_SHORT[g]} {k}" for g in ANOMALY_GROUPS for k in ("ROC-AUC", "AP")]
+        rows = [[m] + [_lookup(results, m, circuit, g, True).get(k) for g in ANOMALY_GROUPS for k in ("auc_roc_rank", "average_precision")]
+                for m in monitors]
         out += [_table(header, rows, {k: "max" for k in range(1, len(header))}), ""]
 
     for circuit in circuits:

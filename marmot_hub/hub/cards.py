@@ -45,14 +45,15 @@ def dataset_card(root: Path, repo_id: str) -> DatasetCard:
 
 
 def driving_results(metrics: dict, dataset_prefix: str) -> list[EvalResult]:
-    """Every monitor's detection results on this run, as model-index entries of the driving model."""
+    """Every monitor's detection results on this run, as model-index entries of the driving model
+    (model-index groups results by task and dataset, so the monitor is named in the metric)."""
     out = []
     for r in metrics["results"]:
         kind = "misbehaving" if r["misbehaved"] else "non-misbehaving"
         for metric in RESULT_METRICS:
             if r[metric] is not None:
                 out.append(EvalResult(
-                    task_type="runtime-monitoring", task_name=r["monitor"],
+                    task_type="runtime-monitoring", task_name="misbehaviour prediction",
                     dataset_type=f"{dataset_prefix}{r['group']}-{r['circuit']}", dataset_name=f"{r['group']} {r['circuit']}",
                     dataset_config=kind, metric_type=metric, metric_value=r[metric], metric_name=f"{r['monitor']} {metric}"))
     return out
