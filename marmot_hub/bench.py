@@ -10,6 +10,9 @@ import cv2
 import numpy as np
 
 
+REPEATS = 3  # the frame loop and the offline passes are short: the best of a few runs, as timeit does
+
+
 def _rate(count: int, fn) -> float:
     start = time.perf_counter()
     fn()
@@ -83,7 +86,8 @@ def bench_monitors(frames: int = 200) -> dict:
     its CPU % (of one core) and the process's resident memory then;
     offline_fps: a whole recorded episode in batches, reusing the driving model's recorded outputs
     (the dataset's `action`) as MR sources; mr_frame_loop_fps: one MR scored frame by frame with
-    separate source and follow-up inferences, as the reference scripts do.
+    separate source and follow-up inferences, as the reference scripts do. Both of these are the
+    best of REPEATS runs.
     """
     import resource
 
@@ -123,16 +127,15 @@ def bench_monitors(frames: int = 200) -> dict:
         follow = driving.predict(relation.transform(im, loop_rng)[None])[0, 1]
         return abs(relation.expected(source) - follow)
 
-    result["mr_frame_loop_fps"] = round(1000 / per_frame_ms(reference_loop), 1)
+    result["mr_frame_loop_fps"] = round(1000 / min(per_frame_ms(reference_loop) for _ in range(REPEATS)), 1)
     result["monitors"] = {}
     recorded = driving.predict(images)
     for name, monitor in monitors.items():
         monitor.start_episode(0)
         cost = online_cost(monitor.score_frame, images[:50] if name == "MCDropout" else images)
         monitor.score(images[:8], recorded[:8])
-        start = time.perf_counter()
-        monitor.score(images, recorded)
-        result["monitors"][name] = {"online_ms": cost["ms_per_frame"], "offline_fps": round(frames / (time.perf_counter() - start), 1),
+        offline = max(_rate(frames, lambda: monitor.score(images, recorded)) for _ in range(REPEATS))
+        result["monitors"][name] = {"online_ms": cost["ms_per_frame"], "offline_fps": offline,
                                     "cpu_percent": cost["cpu_percent"], "rss_mb": cost["rss_mb"]}
     result["cpu_percent"] = round(100 * (time.process_time() - cpu0) / (time.perf_counter() - wall0), 1)
     result["peak_rss_mb"] = round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1)
