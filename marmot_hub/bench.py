@@ -86,8 +86,9 @@ def bench_monitors(frames: int = 200) -> dict:
     its CPU % (of one core) and the process's resident memory then;
     offline_fps: a whole recorded episode in batches, reusing the driving model's recorded outputs
     (the dataset's `action`) as MR sources; mr_frame_loop_fps: one MR scored frame by frame with
-    separate source and follow-up inferences, as the reference scripts do. Both of these are the
-    best of REPEATS runs.
+    separate source and follow-up inferences, as the reference scripts do. Every timing is the
+    best of REPEATS runs. mr_all_offline_fps: frames/s of all five MRs scored offline in one call
+    (compare with mr_frame_loop_fps / 5, the reference loop running the five monitors in turn).
     """
     import resource
 
@@ -111,8 +112,11 @@ def bench_monitors(frames: int = 200) -> dict:
     monitors["MCDropout"] = MCDropout(LeoRoverNet(LeoRoverConfig(mc_dropout=True)).eval())
     assert list(monitors) == list(MONITOR_NAMES)
 
+    def best_cost(fn, frames_=images):
+        return min((online_cost(fn, frames_) for _ in range(REPEATS)), key=lambda c: c["ms_per_frame"])
+
     def per_frame_ms(fn):
-        return online_cost(fn, images)["ms_per_frame"]
+        return best_cost(fn)["ms_per_frame"]
 
     cpu0 = time.process_time()
     wall0 = time.perf_counter()
@@ -127,12 +131,14 @@ def bench_monitors(frames: int = 200) -> dict:
         follow = driving.predict(relation.transform(im, loop_rng)[None])[0, 1]
         return abs(relation.expected(source) - follow)
 
-    result["mr_frame_loop_fps"] = round(1000 / min(per_frame_ms(reference_loop) for _ in range(REPEATS)), 1)
-    result["monitors"] = {}
+    result["mr_frame_loop_fps"] = round(1000 / per_frame_ms(reference_loop), 1)
     recorded = driving.predict(images)
+    suite.score(images[:8], recorded[:8])
+    result["mr_all_offline_fps"] = max(_rate(frames, lambda: suite.score(images, recorded)) for _ in range(REPEATS))
+    result["monitors"] = {}
     for name, monitor in monitors.items():
         monitor.start_episode(0)
-        cost = online_cost(monitor.score_frame, images[:50] if name == "MCDropout" else images)
+        cost = best_cost(monitor.score_frame, images[:50] if name == "MCDropout" else images)
         monitor.score(images[:8], recorded[:8])
         offline = max(_rate(frames, lambda: monitor.score(images, recorded)) for _ in range(REPEATS))
         result["monitors"][name] = {"online_ms": cost["ms_per_frame"], "offline_fps": offline,
