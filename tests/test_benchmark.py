@@ -137,3 +137,21 @@ def test_evaluation_annotations_say_who_drove_and_what_happened(smoke):
         for e in read_episodes(root):
             assert e["driver"].startswith("mutant-") and e["onset_frame"] == 0
             assert e["misbehaved"] == (e["oob_frame"] is not None) and e["target"] in ("misbehaving", "non_misbehaving")
+
+
+def test_an_interrupted_scoring_resumes_and_gives_the_same_outputs(smoke, tmp_path):
+    """Scores are kept per dataset once complete: a run cut off after some datasets redoes only the rest."""
+    run = _copy(smoke[0], tmp_path)
+    scores = pd.read_parquet(run / "scores.parquet")
+    parts = run / ".scores" / "-".join(sorted(MONITOR_NAMES))
+    parts.mkdir(parents=True)
+    first = sorted(scores["dataset"].unique())[0]
+    scores[scores["dataset"] == first].to_parquet(parts / f"{first}.parquet", index=False)
+    (parts / ".half-written.parquet.tmp").write_bytes(b"torn")  # what a kill during a write leaves
+    for name in ("scores.parquet", "metrics.json", ".stages/score.json", ".stages/evaluate.json"):
+        (run / name).unlink()
+    code, out, err = marmot("benchmark", "--preset", "smoke", "--out", str(run))
+    assert code == 0, err
+    assert f"{'score':>12}: cached" not in out and f"{'evalrecord':>12}: cached" in out
+    pd.testing.assert_frame_equal(pd.read_parquet(run / "scores.parquet"), scores)
+    assert not parts.exists()
