@@ -44,7 +44,7 @@ def evaluate_run(run: Path, monitors: list[str] = ()) -> dict:
     """metrics.json, plots and report.md of a scored run; `monitors` (module:factory) are scored
     first on the run's existing episodes and evaluated beside the others."""
     from marmot_hub.evaluation.plots import cost_bars, nominal_distributions, reaction_curves, roc_pr_curves
-    from marmot_hub.evaluation.protocol import Evaluation
+    from marmot_hub.evaluation.protocol import Evaluation, metrics_of
     from marmot_hub.evaluation.report import render_report
 
     run = Path(run)
@@ -54,11 +54,11 @@ def evaluate_run(run: Path, monitors: list[str] = ()) -> dict:
     scores = _read_table(run / "scores.parquet", SCORE_COLUMNS)
     cost_file = run / "cost.json"
     cost = json.loads(cost_file.read_text()) if cost_file.is_file() else {}
-    metrics = _finite(compute_metrics(episodes, scores, cost))
+    ev = Evaluation(episodes, scores)
+    metrics = _finite(metrics_of(ev, cost))
     write_json_atomic(run / "metrics.json", metrics)
     plots_dir = run / "plots"
     plots_dir.mkdir(exist_ok=True)
-    ev = Evaluation(episodes, scores)
     plots = [*reaction_curves(pd.DataFrame(metrics["reaction"]), ev.circuits, plots_dir), nominal_distributions(ev, plots_dir),
              *roc_pr_curves(ev, plots_dir)]
     if metrics["cost"]:

@@ -186,8 +186,12 @@ def episode_counts(episodes: pd.DataFrame) -> list[dict]:
 def compute_metrics(episodes: pd.DataFrame, scores: pd.DataFrame, cost: dict | None = None,
                     margin: float = THRESHOLD_MARGIN) -> dict:
     """metrics.json (SPEC §8) from the two result tables (and the measured cost)."""
-    ev = Evaluation(episodes, scores, margin)
-    cost = cost or {}
+    return metrics_of(Evaluation(episodes, scores, margin), cost)
+
+
+def metrics_of(ev: Evaluation, cost: dict | None = None) -> dict:
+    """metrics.json of an evaluation already built (the report's plots use the same one)."""
+    episodes, margin, cost = ev.episodes, ev.margin, cost or {}
     return {"protocol": "per_recording", "threshold_margin": margin, "thresholds": ev.thresholds,
             "results": ev.results(), "reaction": ev.reaction(),
             "cost": [{"monitor": m, **cost[m]} for m in ev.monitors if m in cost],

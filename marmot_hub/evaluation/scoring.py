@@ -30,9 +30,9 @@ COST_FRAMES = 30
 
 
 def evaluation_datasets(run: Path) -> list[Path]:
-    """The run's recorded datasets other than the training ones."""
+    """The run's recorded datasets other than the training ones (by their episodes' group)."""
     roots = sorted(p.parent.parent for p in (Path(run) / "datasets").glob("*/meta/info.json"))
-    found = [r for r in roots if not r.name.startswith("training-")]
+    found = [r for r in roots if any(e.get("group") != "training" for e in read_episodes(r))]
     if not found:
         raise MarmotError(f"{Path(run) / 'datasets'}: no evaluation datasets (run `marmot benchmark` or record them first)")
     return found
