@@ -176,7 +176,6 @@ def record_training(preset: DatasetPreset, out: Path, seed: int = 0, *, overwrit
 
 
 TARGETS = ("misbehaving", "non_misbehaving")
-EVALUATION_GROUPS = ("threshold", "nominal", "external_filter", "external_environmental", "internal")
 
 
 @dataclass(frozen=True)
@@ -187,7 +186,7 @@ class Drive:
     circuit: str
     driver: str  # model name in RUN/models
     target: str | None = None  # misbehaving / non_misbehaving; None for nominal drives
-    anomaly: str | None = None  # corruption kind, environmental spec, or mutant operator
+    anomaly: str | None = None  # corruption kind, environmental kind, or mutant operator
     severity: str | None = None  # corruption severity, environmental intensity:position:side, or mutant parameter
 
     @property

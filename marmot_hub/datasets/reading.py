@@ -38,17 +38,22 @@ def _decode(path: Path, table, rows: np.ndarray) -> dict[str, np.ndarray]:
     }
 
 
+def _table(path: Path):
+    """The pyarrow table under the LeRobotDataset's `datasets` wrapper."""
+    return load_dataset(path).hf_dataset.data.table
+
+
 def read_frames(path: Path) -> dict[str, np.ndarray]:
     """Every frame of a dataset folder: image uint8 (N,120,160,3), state, action, anomaly, oob,
     episode_index, frame_index, in recording order, read through LeRobotDataset."""
-    table = load_dataset(path).hf_dataset.data.table  # the pyarrow table under datasets' wrapper
+    table = _table(path)
     return _decode(path, table, np.arange(table.num_rows))
 
 
 def iter_episodes(path: Path):
     """(annotation, frames) of each episode of a dataset folder in turn, one episode decoded at a
     time (a dataset of any size streams in the memory of its longest episode)."""
-    table = load_dataset(path).hf_dataset.data.table  # the pyarrow table under datasets' wrapper
+    table = _table(path)
     episode_of_row = np.asarray(table.column("episode_index").to_pylist(), np.int64)
     for annotation in read_episodes(path):
         rows = np.flatnonzero(episode_of_row == annotation["episode_index"])

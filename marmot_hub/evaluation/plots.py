@@ -60,7 +60,7 @@ def nominal_distributions(ev: Evaluation, out: Path) -> Path:
         for group, color in (("threshold", "tab:gray"), ("nominal", "tab:blue")):
             rows = nominal[nominal["group"] == group]
             if len(rows):
-                values = np.concatenate([ev._scores(monitor, e) for _, e in rows.iterrows()])
+                values = np.concatenate([ev.filtered_scores(monitor, e) for _, e in rows.iterrows()])
                 ax.hist(values, bins=40, alpha=0.6, color=color, label=f"{group} frames")
         if ev.thresholds[monitor] is not None:
             ax.axvline(ev.thresholds[monitor], color="tab:red", ls="--", label="threshold")

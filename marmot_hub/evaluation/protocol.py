@@ -101,7 +101,8 @@ class Evaluation:
         self.circuits = sorted(set(self.episodes.loc[self.episodes["group"] != "threshold", "circuit"]))
         self.thresholds = {m: self.threshold(m) for m in self.monitors}
 
-    def _scores(self, monitor: str, episode) -> np.ndarray:
+    def filtered_scores(self, monitor: str, episode) -> np.ndarray:
+        """One recording's filtered scores in frame order."""
         key = (monitor, episode["dataset"], int(episode["episode_index"]))
         if key not in self.filtered:
             raise MarmotError(f"scores.parquet: no scores of monitor {monitor} for episode {key[1]}/{key[2]}")
@@ -112,7 +113,7 @@ class Evaluation:
         rows = self.episodes[self.episodes["group"] == "threshold"]
         if rows.empty:
             return None
-        return float(self.margin * max(self._scores(monitor, e).max() for _, e in rows.iterrows()))
+        return float(self.margin * max(self.filtered_scores(monitor, e).max() for _, e in rows.iterrows()))
 
     def select(self, circuit: str, group: str, misbehaved: bool | None = None) -> pd.DataFrame:
         e = self.episodes
@@ -122,7 +123,7 @@ class Evaluation:
         return e[mask]
 
     def maxima(self, monitor: str, rows: pd.DataFrame, reaction_frames: int = 0) -> list[float]:
-        return [recording_maximum(self._scores(monitor, e), counted_frames(e, reaction_frames)) for _, e in rows.iterrows()]
+        return [recording_maximum(self.filtered_scores(monitor, e), counted_frames(e, reaction_frames)) for _, e in rows.iterrows()]
 
     def alarms(self, monitor: str, rows: pd.DataFrame) -> int:
         """Recordings with an alarm (filtered score > threshold) in a counted frame."""

@@ -19,10 +19,9 @@ from tqdm import tqdm
 from marmot_hub.datasets import iter_episodes, read_episodes
 from marmot_hub.errors import MarmotError
 from marmot_hub.files import write_json_atomic, write_parquet_atomic
-from marmot_hub.monitors import MONITOR_NAMES, MetamorphicMonitor, MonitorContext, ar_filter, build_monitor, checked_scores, get_mr
+from marmot_hub.monitors import MONITOR_NAMES, RELATIONS, MetamorphicMonitor, MonitorContext, ar_filter, build_monitor, checked_scores, get_mr
 from marmot_hub.monitors.cost import online_cost
 
-MR_NAMES = ("MR1", "MR2", "MR3", "MR4", "MR5")
 EPISODE_COLUMNS = ["dataset", "episode_index", "circuit", "group", "anomaly", "severity", "onset_frame", "oob_frame",
                    "misbehaved", "num_frames", "driver", "target", "seed"]
 PARTS = ".scores"
@@ -56,18 +55,14 @@ def episodes_table(run: Path) -> pd.DataFrame:
 
 
 class DriverMonitors:
-    """The monitors watching one driving model, built once; all five MRs go through one batched
-    MetamorphicMonitor (each relation keeps its own random stream, so its scores are the ones
+    """The monitors watching one driving model, built once; every registered MR among them goes
+    through one batched MetamorphicMonitor (each relation keeps its own random stream, so its scores are the ones
     the single-MR monitor gives)."""
 
     def __init__(self, specs: list[str], context: MonitorContext):
-        mrs = [s for s in specs if s in MR_NAMES]
+        mrs = [s for s in specs if s in RELATIONS]
         self.suite = MetamorphicMonitor(context.load(context.driver), [get_mr(n) for n in mrs]) if mrs else None
-        self.others = [build_monitor(s, context) for s in specs if s not in MR_NAMES]
-
-    @property
-    def names(self) -> list[str]:
-        return [r.name for r in (self.suite.relations if self.suite else [])] + [m.name for m in self.others]
+        self.others = [build_monitor(s, context) for s in specs if s not in RELATIONS]
 
     def score(self, frames: np.ndarray, actions: np.ndarray, seed: int, episode: str) -> dict[str, np.ndarray]:
         """Raw scores of one episode by monitor name, checked (NaN or a wrong length is an error)."""
@@ -117,7 +112,7 @@ def score_run(run: Path, specs: list[str] = list(MONITOR_NAMES)) -> pd.DataFrame
     run = Path(run)
     episodes = episodes_table(run)
     for spec in specs:  # a name or import that fails does so before any work
-        if spec not in MR_NAMES:
+        if spec not in RELATIONS:
             build_monitor(spec, MonitorContext(run / "models"))
     parts_dir = run / PARTS / "-".join(sorted(s.replace(":", "_").replace("/", "_") for s in specs))
     parts_dir.mkdir(parents=True, exist_ok=True)

@@ -101,4 +101,5 @@ def results_readme(metrics: dict, run_name: str) -> str:
         fpr = nominal.get(monitor, [])
         lines.append(f"| {rank} | {monitor} | {sum(values) / len(values):.3f} | "
                      f"{(sum(fpr) / len(fpr)) if fpr else float('nan'):.3f} | {cost.get(monitor, float('nan')):.3f} |")
-    return "\n".join(lines) + "\n\n" + json.dumps({"thresholds": metrics["thresholds"]}, indent=1).join(["```json\n", "\n```\n"])
+    thresholds = json.dumps({"thresholds": metrics["thresholds"]}, indent=1)
+    return "\n".join(lines) + f"\n\n```json\n{thresholds}\n```\n"

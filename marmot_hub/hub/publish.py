@@ -19,7 +19,7 @@ from tqdm import tqdm
 
 from marmot_hub.errors import MarmotError
 from marmot_hub.files import write_json_atomic
-from marmot_hub.hub.cards import TAGS, dataset_card, driving_results, model_card, mutant_results, results_readme
+from marmot_hub.hub.cards import TAGS, dataset_card, dataset_description, driving_results, model_card, mutant_results, results_readme
 from marmot_hub.hub.local import REPO_TYPES, LocalHub
 
 PULL_RECORD = ".marmot_pull.json"
@@ -53,8 +53,6 @@ class HfBackend:
     def upload_dataset(self, root: Path, repo_id: str) -> tuple[str, bool]:
         """lerobot's push_to_hub (files, its dataset card extended by ours, version tag)."""
         from lerobot.datasets.lerobot_dataset import LeRobotDataset
-
-        from marmot_hub.hub.cards import dataset_description
 
         LeRobotDataset(repo_id, root=root, video_backend="pyav").push_to_hub(
             tags=TAGS, license="mit", dataset_description=dataset_description(root))
