@@ -10,9 +10,6 @@ import cv2
 import numpy as np
 
 
-REPEATS = 3  # the frame loop and the offline passes are short: the best of a few runs, as timeit does
-
-
 def _rate(count: int, fn) -> float:
     start = time.perf_counter()
     fn()
@@ -79,16 +76,18 @@ def bench_train(batches: int = 20) -> dict:
     return result
 
 
-def bench_monitors(frames: int = 200) -> dict:
+def bench_monitors(frames: int = 200, rounds: int = 5) -> dict:
     """Per-frame cost of the driving model and of every monitor (paper RQ3), untrained models.
 
     online_ms: one frame at a time, the monitor's whole cost (the source inference included), with
     its CPU % (of one core) and the process's resident memory then;
     offline_fps: a whole recorded episode in batches, reusing the driving model's recorded outputs
     (the dataset's `action`) as MR sources; mr_frame_loop_fps: one MR scored frame by frame with
-    separate source and follow-up inferences, as the reference scripts do. Every timing is the
-    best of REPEATS runs. mr_all_offline_fps: frames/s of all five MRs scored offline in one call
-    (compare with mr_frame_loop_fps / 5, the reference loop running the five monitors in turn).
+    separate source and follow-up inferences, as the reference scripts do; mr_all_offline_fps:
+    frames/s of all five MRs scored offline in one call (compare with mr_frame_loop_fps / 5, the
+    reference loop running the five monitors in turn). The report is about ratios, and the host's
+    load drifts: every timing runs once per round, all of them interleaved, and the best of the
+    rounds is kept (as timeit does).
     """
     import resource
 
@@ -97,11 +96,10 @@ def bench_monitors(frames: int = 200) -> dict:
     from marmot_hub.models import LeoRoverConfig, LeoRoverNet, SelfOracleAutoencoder, SelfOracleConfig
     from marmot_hub.monitors import MONITOR_NAMES, Ensemble, MCDropout, MetamorphicMonitor, SelfOracle, get_mr
     from marmot_hub.monitors.cost import online_cost
+    from marmot_hub.sim.episode import Scenario, build_world
 
     torch.manual_seed(0)
     rng = np.random.default_rng(0)
-    from marmot_hub.sim.episode import Scenario, build_world
-
     circuit, renderer = build_world(Scenario("circuit-1"))
     images = np.stack([renderer.render(circuit.pose_at(s), rng) for s in np.linspace(0, circuit.length, frames, endpoint=False)])
     driving = LeoRoverNet(LeoRoverConfig()).eval()
@@ -111,19 +109,7 @@ def bench_monitors(frames: int = 200) -> dict:
     monitors["Ensemble"] = Ensemble([LeoRoverNet(LeoRoverConfig()).eval() for _ in range(10)])
     monitors["MCDropout"] = MCDropout(LeoRoverNet(LeoRoverConfig(mc_dropout=True)).eval())
     assert list(monitors) == list(MONITOR_NAMES)
-
-    def best_cost(fn, frames_=images):
-        return min((online_cost(fn, frames_) for _ in range(REPEATS)), key=lambda c: c["ms_per_frame"])
-
-    def per_frame_ms(fn):
-        return best_cost(fn)["ms_per_frame"]
-
-    cpu0 = time.process_time()
-    wall0 = time.perf_counter()
-    result = {"driving_model_online_ms": per_frame_ms(lambda im: driving.predict(im[None]))}
     suite = MetamorphicMonitor(driving, [get_mr(f"MR{i}") for i in range(1, 6)])
-    suite.start_episode(0)
-    result["mr_all_online_ms"] = per_frame_ms(lambda im: suite.score_all(im[None]))
     relation, loop_rng = get_mr("MR1"), np.random.default_rng(0)
 
     def reference_loop(im):  # source and follow-up each through the model on their own
@@ -131,18 +117,32 @@ def bench_monitors(frames: int = 200) -> dict:
         follow = driving.predict(relation.transform(im, loop_rng)[None])[0, 1]
         return abs(relation.expected(source) - follow)
 
-    result["mr_frame_loop_fps"] = round(1000 / per_frame_ms(reference_loop), 1)
     recorded = driving.predict(images)
-    suite.score(images[:8], recorded[:8])
-    result["mr_all_offline_fps"] = max(_rate(frames, lambda: suite.score(images, recorded)) for _ in range(REPEATS))
-    result["monitors"] = {}
-    for name, monitor in monitors.items():
-        monitor.start_episode(0)
-        cost = best_cost(monitor.score_frame, images[:50] if name == "MCDropout" else images)
-        monitor.score(images[:8], recorded[:8])
-        offline = max(_rate(frames, lambda: monitor.score(images, recorded)) for _ in range(REPEATS))
-        result["monitors"][name] = {"online_ms": cost["ms_per_frame"], "offline_fps": offline,
-                                    "cpu_percent": cost["cpu_percent"], "rss_mb": cost["rss_mb"]}
+    online = {"driving": (None, lambda im: driving.predict(im[None])), "mr_all": (suite, lambda im: suite.score_all(im[None])),
+              "loop": (None, reference_loop),
+              **{name: (monitor, monitor.score_frame) for name, monitor in monitors.items()}}
+    offline = {"mr_all": suite, **monitors}
+    for monitor in offline.values():
+        monitor.score(images[:8], recorded[:8])  # warm-up
+    best_online, best_offline = {}, {}
+    cpu0, wall0 = time.process_time(), time.perf_counter()
+    for _ in range(rounds):
+        for key, (monitor, step) in online.items():
+            if monitor is not None:
+                monitor.start_episode(0)
+            cost = online_cost(step, images[:50] if key == "MCDropout" else images)
+            if key not in best_online or cost["ms_per_frame"] < best_online[key]["ms_per_frame"]:
+                best_online[key] = cost
+        for key, monitor in offline.items():
+            best_offline[key] = max(best_offline.get(key, 0.0), _rate(frames, lambda: monitor.score(images, recorded)))
+    result = {"driving_model_online_ms": best_online["driving"]["ms_per_frame"],
+              "mr_all_online_ms": best_online["mr_all"]["ms_per_frame"],
+              "mr_frame_loop_fps": round(1000 / best_online["loop"]["ms_per_frame"], 1),
+              "mr_all_offline_fps": best_offline["mr_all"],
+              "monitors": {name: {"online_ms": best_online[name]["ms_per_frame"], "offline_fps": best_offline[name],
+                                  "cpu_percent": best_online[name]["cpu_percent"], "rss_mb": best_online[name]["rss_mb"]}
+                           for name in monitors},
+              "rounds": rounds}
     result["cpu_percent"] = round(100 * (time.process_time() - cpu0) / (time.perf_counter() - wall0), 1)
     result["peak_rss_mb"] = round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1)
     result["torch_threads"] = torch.get_num_threads()

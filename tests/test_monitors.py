@@ -170,3 +170,14 @@ def test_a_model_returning_nan_is_caught(models):
     frames = road_frames(3)
     with pytest.raises(MarmotError, match="monitor Ensemble, episode e1: non-finite score at frame 0"):
         checked_scores(monitor.name, monitor.score(frames), len(frames), "e1")
+
+
+def test_bench_monitors_reports_every_key_of_spec_12():
+    """The keys only, from a tiny run: speed itself is measured by `marmot bench`, never in tests."""
+    from marmot_hub.bench import bench_monitors
+
+    result = bench_monitors(frames=4, rounds=1)
+    assert {"driving_model_online_ms", "mr_all_online_ms", "mr_frame_loop_fps", "mr_all_offline_fps"} <= set(result)
+    assert list(result["monitors"]) == list(MONITOR_NAMES)
+    for row in result["monitors"].values():
+        assert row["online_ms"] > 0 and row["offline_fps"] > 0 and row["rss_mb"] > 0

@@ -25,6 +25,12 @@ class MetamorphicRelation:
         return self.transform_batch(frame[None], rng)[0]
 
 
+def as_rows(frames: np.ndarray) -> np.ndarray:
+    """(N, H, W, 3) frames as one (N*H, W, 3) image: one OpenCV call serves a whole batch for the
+    operations that act on each pixel or each row alone."""
+    return frames.reshape(-1, *frames.shape[2:])
+
+
 def reduce_brightness(frames, rng, amount: int = 77):
     """Subtract `amount` from every channel value, saturating at 0."""
     return np.maximum(frames, np.uint8(amount)) - np.uint8(amount)
@@ -32,23 +38,23 @@ def reduce_brightness(frames, rng, amount: int = 77):
 
 def increase_contrast(frames, rng, saturation: int = 50):
     """HSV (OpenCV), saturation of every pixel set to `saturation`, back to RGB."""
-    flat = frames.reshape(-1, frames.shape[2], 3)
-    hsv = cv2.cvtColor(flat, cv2.COLOR_RGB2HSV)
+    hsv = cv2.cvtColor(as_rows(frames), cv2.COLOR_RGB2HSV)
     hsv[..., 1] = saturation
     return cv2.cvtColor(hsv, cv2.COLOR_HSV2RGB).reshape(frames.shape)
 
 
 def add_noise(frames, rng, max_rate: float = 0.2):
     """Each value changes by a rate uniform in [-max_rate, max_rate] of full scale, rounded and clipped.
-    OpenCV draws the noise (twice numpy's speed) from a seed per frame taken from rng, so a frame
-    gets the same noise whether it comes alone or in a batch."""
-    seeds = (rng.random(len(frames)) * 2**31).astype(np.int64)
-    out, noise = np.empty_like(frames), np.empty(frames.shape[1:], np.float32)
-    for frame, seed, dst in zip(frames, seeds, out):
-        cv2.setRNGSeed(int(seed))
-        cv2.randu(noise, -max_rate * 255, max_rate * 255)
-        cv2.add(frame, noise, dst=dst, dtype=cv2.CV_8U)
-    return out
+
+    The rate comes from a 16-bit uniform integer per value; frames take them from `rng` in order
+    (numpy draws two per 32-bit word, and a frame has an even count of values), so a frame gets
+    the same noise alone or in a batch. One saturating OpenCV `addWeighted`
+    scales, shifts, adds and rounds: frame + (bits + 1/2) * step - max_rate * 255.
+    """
+    bits = rng.integers(0, 2**16, frames.shape, dtype=np.uint16)
+    step = 2 * max_rate * 255 / 2**16
+    noisy = cv2.addWeighted(as_rows(frames), 1.0, as_rows(bits), step, step / 2 - max_rate * 255, dtype=cv2.CV_8U)
+    return noisy.reshape(frames.shape)
 
 
 def blur(frames, rng, ksize: tuple[int, int] = (1, 5)):
@@ -58,7 +64,7 @@ def blur(frames, rng, ksize: tuple[int, int] = (1, 5)):
 
 def flip(frames, rng):
     """Mirror the image horizontally."""
-    return np.stack([cv2.flip(f, 1) for f in frames])
+    return cv2.flip(as_rows(frames), 1).reshape(frames.shape)
 
 
 RELATIONS: dict[str, MetamorphicRelation] = {}

@@ -48,10 +48,12 @@ class LeoRoverNet(MarmotModel):
         """RGB uint8 (N, 120, 160, 3) -> tape mask uint8 (N, 1, 120, 160) in {0, 1}."""
         frames = check_frames(frames)
         low, high = tuple(self.config.hsv_low), tuple(self.config.hsv_high)
-        masks = np.empty((len(frames), 1, *FRAME_SHAPE[:2]), np.uint8)
-        for i, frame in enumerate(frames):
-            cv2.inRange(cv2.cvtColor(frame, cv2.COLOR_RGB2HSV), low, high, dst=masks[i, 0])
-        return torch.from_numpy(masks >> 7)
+
+        def tape(chunk):  # a chunk as one tall image: one OpenCV call each, a bounded HSV copy
+            return cv2.inRange(cv2.cvtColor(chunk.reshape(-1, *FRAME_SHAPE[1:]), cv2.COLOR_RGB2HSV), low, high)
+
+        masks = in_batches(tape, frames, size=256) >> 7 if len(frames) else np.zeros(0, np.uint8)
+        return torch.from_numpy(masks.reshape(len(frames), 1, *FRAME_SHAPE[:2]))
 
     def forward(self, masks: torch.Tensor) -> torch.Tensor:
         """(N, 1, 120, 160) mask in [0, 1] -> (N, 2) (linear, angular)."""
