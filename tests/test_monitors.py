@@ -47,6 +47,16 @@ def test_add_noise_is_bounded_seeded_and_signed():
     assert a.min() >= -51 and a.max() <= 51 and a.min() < -45 and a.max() > 45 and abs(a.mean()) < 0.5
 
 
+def test_add_noise_changes_every_channel_independently():
+    """Uniform on [-51, 51] has standard deviation 102 / sqrt(12) = 29.4 in each channel, not only in
+    the first (OpenCV's `randu` with scalar bounds fills only channel 0 of a 3-channel array)."""
+    frames = np.full((4, 120, 160, 3), 128, np.uint8)
+    change = get_mr("MR3").transform_batch(frames, np.random.default_rng(0)).astype(float) - 128
+    per_channel = change.reshape(-1, 3)
+    assert np.allclose(per_channel.std(axis=0), 102 / np.sqrt(12), atol=0.5)
+    assert np.abs(np.corrcoef(per_channel.T)[np.triu_indices(3, 1)]).max() < 0.02
+
+
 def test_blur_is_a_1x5_mean():
     """OpenCV's ksize is (width, height): (1, 5) averages 5 vertically adjacent pixels."""
     image = RNG.integers(0, 256, (120, 160, 3), dtype=np.uint8)
