@@ -48,8 +48,8 @@ def add_noise(frames, rng, max_rate: float = 0.2):
 
     The rate comes from a 16-bit uniform integer per value; frames take them from `rng` in order
     (numpy draws two per 32-bit word, and a frame has an even count of values), so a frame gets
-    the same noise alone or in a batch. One saturating OpenCV `addWeighted`
-    scales, shifts, adds and rounds: frame + (bits + 1/2) * step - max_rate * 255.
+    the same noise alone or in a batch. One saturating OpenCV `addWeighted` scales, shifts, adds
+    and rounds: frame + (bits + 1/2) * step - max_rate * 255.
     """
     bits = rng.integers(0, 2**16, frames.shape, dtype=np.uint16)
     step = 2 * max_rate * 255 / 2**16
