@@ -16,15 +16,15 @@ def _rate(count: int, fn) -> float:
     return round(count / (time.perf_counter() - start), 1)
 
 
-def bench_sim(frames: int = 3000) -> dict:
-    """Render, corruption and end-to-end recording throughput on one core."""
-    from marmot_hub.datasets import EpisodeWriter
+def bench_sim(case, frames: int = 3000) -> dict:
+    """Render, corruption and end-to-end recording throughput of a case study's world on one core."""
+    from marmot_hub.datasets import EpisodeAnnotation, EpisodeWriter
     from marmot_hub.sim.corruptions import CORRUPTIONS, corrupt
-    from marmot_hub.sim.drivers import Expert
-    from marmot_hub.sim.episode import STATE_NAMES, Scenario, build_world, run_episode
+    from marmot_hub.sim.episode import Scenario, build_world
 
     cv2.setNumThreads(1)
-    circuit, renderer = build_world(Scenario("circuit-1"))
+    world, track = case.world, case.evaluation_tracks[0]
+    circuit, renderer = build_world(Scenario(track), world)
     rng = np.random.default_rng(0)
     poses = [circuit.pose_at(s) for s in np.linspace(0, circuit.length, frames, endpoint=False)]
     renderer.render(poses[0], rng)
@@ -33,50 +33,57 @@ def bench_sim(frames: int = 3000) -> dict:
     result["corruption_fps"] = {
         kind: _rate(len(images), lambda kind=kind: [corrupt(im, kind, 3, rng) for im in images]) for kind in CORRUPTIONS
     }
-    scenario = Scenario("circuit-1", laps=1.0)
-    episode = run_episode(scenario, Expert(), seed=0)
-    result["episode_fps"] = _rate(episode.num_frames, lambda: run_episode(scenario, Expert(), seed=0))
+    scenario = Scenario(track, laps=1.0)
+    episode = world.run_episode(scenario, world.expert(), 0)
+    result["episode_fps"] = _rate(episode.num_frames, lambda: world.run_episode(scenario, world.expert(), 0))
+    annotation = EpisodeAnnotation(case.name, "bench", track, episode.num_frames, "expert", 0)
     with tempfile.TemporaryDirectory() as tmp:
-        with EpisodeWriter(Path(tmp) / "warm", "marmot/warm", STATE_NAMES) as writer:  # imports lerobot once
-            writer.add_episode({k: v[:2] for k, v in episode.frames.items()}, {}, "warm")
+        with EpisodeWriter(Path(tmp) / "warm", "marmot/warm", case, world.state_names) as writer:  # imports lerobot once
+            writer.add_episode({k: v[:2] for k, v in episode.frames.items()}, annotation, "warm")
 
         def record():
-            with EpisodeWriter(Path(tmp) / "bench", "marmot/bench", STATE_NAMES) as writer:
-                writer.add_episode(run_episode(scenario, Expert(), seed=0).frames, {"group": "bench"}, "bench")
+            with EpisodeWriter(Path(tmp) / "bench", "marmot/bench", case, world.state_names) as writer:
+                writer.add_episode(world.run_episode(scenario, world.expert(), 0).frames, annotation, "bench")
         result["record_fps"] = _rate(episode.num_frames, record)
     result["frames_per_episode"] = episode.num_frames
     return result
 
 
-def bench_train(batches: int = 20) -> dict:
-    """Training images/s of every model family on synthetic inputs (the zoo's own loop settings)."""
+def _frames(case, count: int) -> np.ndarray:
+    """`count` camera frames around the case study's first evaluation track."""
+    from marmot_hub.sim.episode import Scenario, build_world
+
+    rng = np.random.default_rng(0)
+    circuit, renderer = build_world(Scenario(case.evaluation_tracks[0]), case.world)
+    return np.stack([renderer.render(circuit.pose_at(s), rng) for s in np.linspace(0, circuit.length, count, endpoint=False)])
+
+
+def bench_train(case, batches: int = 20) -> dict:
+    """Training images/s of every model family of a case study on rendered frames with random labels
+    (the zoo's own loop settings)."""
     import torch
 
-    from marmot_hub.models import LeoRoverConfig, LeoRoverNet, SelfOracleAutoencoder, SelfOracleConfig
+    from marmot_hub.models import AUTOENCODERS, build_model
     from marmot_hub.models.hub import bf16_supported
     from marmot_hub.training.trainer import FitConfig, fit
-    from marmot_hub.training.zoo import autoencoder_loss, driving_loss
 
     cfg = FitConfig()
-    rng = np.random.default_rng(0)
     n = cfg.batch_size * batches
-    masks = torch.from_numpy((rng.random((n, 1, 120, 160)) < 0.06).astype(np.uint8))
-    labels = torch.from_numpy(rng.normal(0, 0.3, (n, 2)).astype(np.float32))
-    yuv = torch.from_numpy(rng.integers(0, 256, (n, 3, 80, 160), dtype=np.uint8))
-    families = {
-        "driving": (LeoRoverNet(LeoRoverConfig()), driving_loss, masks, labels),
-        "mcdropout": (LeoRoverNet(LeoRoverConfig(mc_dropout=True)), driving_loss, masks, labels),
-        **{f"selforacle-{k.lower()}": (SelfOracleAutoencoder(SelfOracleConfig(kind=k)), autoencoder_loss, yuv, None)
-           for k in ("SAE", "DAE", "CAE", "VAE")},
-    }
+    frames = _frames(case, n)
+    labels = torch.from_numpy(np.random.default_rng(0).normal(0, 0.3, (n, len(case.action_names))).astype(np.float32))
+    families = {"driving": case.driving_config(), "mcdropout": case.driving_config(mc_dropout=True),
+                **{f"selforacle-{k.lower()}": case.autoencoder_config(k) for k in AUTOENCODERS}}
     one_epoch = FitConfig(epochs=2, val_fraction=0.05, patience=99)
     result = {"batch_size": cfg.batch_size, "bf16_autocast": bf16_supported(), "torch_threads": torch.get_num_threads()}
-    for name, (model, loss, x, y) in families.items():
-        result[f"{name}_images_per_s"] = round(fit(model, loss, x, y, one_epoch, 0, f"bench {name}").images_per_second, 1)
+    for name, config in families.items():
+        model = build_model(config)
+        x, y = model.preprocess(frames), labels if model.drives else None
+        result[f"{name}_images_per_s"] = round(fit(model, type(model).training_loss, x, y, one_epoch, 0,
+                                                   f"bench {name}").images_per_second, 1)
     return result
 
 
-def bench_monitors(frames: int = 200, rounds: int = 5) -> dict:
+def bench_monitors(case, frames: int = 200, rounds: int = 5) -> dict:
     """Per-frame cost of the driving model and of every monitor (paper RQ3), untrained models.
 
     online_ms: one frame at a time, the monitor's whole cost (the source inference included), with
@@ -93,28 +100,25 @@ def bench_monitors(frames: int = 200, rounds: int = 5) -> dict:
 
     import torch
 
-    from marmot_hub.models import LeoRoverConfig, LeoRoverNet, SelfOracleAutoencoder, SelfOracleConfig
-    from marmot_hub.monitors import MONITOR_NAMES, Ensemble, MCDropout, MetamorphicMonitor, SelfOracle, get_mr
+    from marmot_hub.models import AUTOENCODERS, build_model
+    from marmot_hub.monitors import MONITOR_NAMES, RELATIONS, Ensemble, MCDropout, MetamorphicMonitor, MetamorphicSuite, SelfOracle
     from marmot_hub.monitors.cost import online_cost
-    from marmot_hub.sim.episode import Scenario, build_world
 
     torch.manual_seed(0)
-    rng = np.random.default_rng(0)
-    circuit, renderer = build_world(Scenario("circuit-1"))
-    images = np.stack([renderer.render(circuit.pose_at(s), rng) for s in np.linspace(0, circuit.length, frames, endpoint=False)])
-    driving = LeoRoverNet(LeoRoverConfig()).eval()
-    monitors = {f"MR{i}": MetamorphicMonitor(driving, [get_mr(f"MR{i}")]) for i in range(1, 6)}
-    monitors.update({f"SelfOracle-{k}": SelfOracle(SelfOracleAutoencoder(SelfOracleConfig(kind=k)).eval(), f"SelfOracle-{k}")
-                     for k in ("SAE", "DAE", "CAE", "VAE")})
-    monitors["Ensemble"] = Ensemble([LeoRoverNet(LeoRoverConfig()).eval() for _ in range(10)])
-    monitors["MCDropout"] = MCDropout(LeoRoverNet(LeoRoverConfig(mc_dropout=True)).eval())
+    images = _frames(case, frames)
+    driving = build_model(case.driving_config()).eval()
+    monitors = {name: MetamorphicMonitor(driving, relation) for name, relation in RELATIONS.items()}
+    monitors.update({f"SelfOracle-{k}": SelfOracle(build_model(case.autoencoder_config(k)).eval(), f"SelfOracle-{k}")
+                     for k in AUTOENCODERS})
+    monitors["Ensemble"] = Ensemble([build_model(case.driving_config()).eval() for _ in range(10)])
+    monitors["MCDropout"] = MCDropout(build_model(case.driving_config(mc_dropout=True)).eval())
     assert list(monitors) == list(MONITOR_NAMES)
-    suite = MetamorphicMonitor(driving, [get_mr(f"MR{i}") for i in range(1, 6)])
-    relation, loop_rng = get_mr("MR1"), np.random.default_rng(0)
+    suite = MetamorphicSuite(driving, list(RELATIONS.values()))
+    relation, loop_rng, steering = RELATIONS["MR1"], np.random.default_rng(0), driving.steering_index
 
     def reference_loop(im):  # source and follow-up each through the model on their own
-        source = driving.predict(im[None])[0, 1]
-        follow = driving.predict(relation.transform(im, loop_rng)[None])[0, 1]
+        source = driving.predict(im[None])[0, steering]
+        follow = driving.predict(relation.transform(im, loop_rng)[None])[0, steering]
         return abs(relation.expected(source) - follow)
 
     recorded = driving.predict(images)

@@ -30,56 +30,89 @@ def _writable_dir(out: Path) -> Path:
     return out
 
 
+def _case_study_name(name: str) -> str:
+    """argparse type of --case-study: a registered name (the error names the valid ones)."""
+    from marmot_hub.case_studies import case_study_names
+
+    if name not in case_study_names():
+        raise argparse.ArgumentTypeError(f"unknown case study {name!r}; valid: {', '.join(case_study_names())}")
+    return name
+
+
+def _run_case_study(args, run: Path):
+    from marmot_hub.case_studies import run_case_study
+
+    return run_case_study(_writable_dir(run), args.case_study)
+
+
+def cmd_case_studies(args):
+    from marmot_hub.case_studies import case_study_names, get_case_study
+
+    listing = [get_case_study(name).describe() for name in case_study_names()]
+    if args.json:
+        print(json.dumps(listing))
+        return
+    for c in listing:
+        print(f"{c['name']}: {c['title']}\n  {c['fps']} FPS, camera {c['image_shape'][0]}x{c['image_shape'][1]} RGB, "
+              f"actions {', '.join(c['action_names'])} (steering: {c['steering']}), driving model {c['driving_model']}\n"
+              f"  tracks: training {', '.join(c['training_tracks'])}; evaluation {', '.join(c['evaluation_tracks'])}\n"
+              + "".join(f"  {group}: {', '.join(kinds)}\n" for group, kinds in c["anomalies"].items())
+              + f"  presets: {', '.join(c['presets'])}")
+
+
 def cmd_record(args):
     from marmot_hub.record import load_preset, record_evaluation, record_training
 
-    preset = load_preset(args.preset)
+    case = _run_case_study(args, args.out)
+    preset = load_preset(args.preset, case)
     record = record_evaluation if args.evaluation else record_training
-    paths = record(preset, _writable_dir(args.out), args.seed, overwrite=args.overwrite, resume=args.resume)
+    paths = record(preset, args.out, case, args.seed, overwrite=args.overwrite, resume=args.resume)
     for path in paths:
         print(path)
 
 
 def cmd_drive(args):
-    from marmot_hub.sim.circuits import get_circuit
-    from marmot_hub.sim.drivers import Expert, ModelDriver
+    from marmot_hub.case_studies import DEFAULT, get_case_study
     from marmot_hub.sim.environment import EnvironmentalAnomaly
-    from marmot_hub.sim.episode import Scenario, parse_anomaly, run_episode, summary
+    from marmot_hub.sim.episode import Scenario, summary
 
-    get_circuit(args.circuit)  # validates the name
+    world = get_case_study(args.case_study or DEFAULT).world
+    world.circuit(args.circuit)  # validates the name
     if args.mr:
         from marmot_hub.monitors import get_mr
 
         get_mr(args.mr)
-    anomalies = [parse_anomaly(a) for a in args.anomaly]
+    anomalies = [world.parse_anomaly(a) for a in args.anomaly]
     if args.model == "expert":
-        driver = Expert()
+        driver = world.expert()
     else:
-        from marmot_hub.models import LeoRoverNet, load_model
+        from marmot_hub.models import load_model
 
         model = load_model(args.model)
-        if not isinstance(model, LeoRoverNet):
+        if not model.drives:
             raise MarmotError(f"{args.model}: a {model.architecture} cannot drive; give a driving model folder")
-        driver = ModelDriver(_follow_up_driver(model, args.mr, args.seed) if args.mr else lambda frame: model.predict(frame[None])[0])
+        driver = world.model_driver(_follow_up_driver(model, args.mr, args.seed) if args.mr
+                                    else lambda frame: model.predict(frame[None])[0])
     scenario = Scenario(
         args.circuit, reverse=args.reverse, laps=args.laps,
         corruption=next((a for a in anomalies if not isinstance(a, EnvironmentalAnomaly)), None),
         environment=tuple(a for a in anomalies if isinstance(a, EnvironmentalAnomaly)),
     )
-    result = summary(run_episode(scenario, driver, args.seed))
+    result = summary(world.run_episode(scenario, driver, args.seed))
     print(json.dumps(result) if args.json else "\n".join(f"{k}: {v}" for k, v in result.items()))
 
 
 def _follow_up_driver(model, mr_name: str, seed: int):
-    """The model drives on the MR's follow-up frame; the output relation maps its command back
+    """The model drives on the MR's follow-up frame; the output relation maps its steering back
     (MR5: a mirrored frame gives the mirrored steering). Paper §4.5's validity check of an MR."""
     from marmot_hub.monitors import get_mr
 
-    relation, rng = get_mr(mr_name), np.random.default_rng(seed)
+    relation, rng, steering = get_mr(mr_name), np.random.default_rng(seed), model.steering_index
 
     def drive(frame):
-        linear, angular = model.predict(relation.transform(frame, rng)[None])[0]
-        return np.array([linear, relation.expected(np.float32(angular))], np.float32)
+        command = model.predict(relation.transform(frame, rng)[None])[0]
+        command[steering] = relation.expected(np.float32(command[steering]))
+        return command
 
     return drive
 
@@ -87,7 +120,7 @@ def _follow_up_driver(model, mr_name: str, seed: int):
 def cmd_train(args):
     from marmot_hub.training.zoo import train_zoo
 
-    index = train_zoo(args.preset, _writable_dir(args.out))
+    index = train_zoo(args.preset, args.out, _run_case_study(args, args.out))
     print(f"{len(index)} models in {args.out / 'models'} (index.json)")
 
 
@@ -127,22 +160,26 @@ def cmd_pull(args):
 
 
 def cmd_import(args):
-    from marmot_hub.importers import IMPORTERS
+    from marmot_hub.case_studies import get_case_study
+    from marmot_hub.importers import DEFAULT_CASE_STUDY, IMPORTERS
 
-    for path in IMPORTERS[args.layout](args.src, _writable_dir(args.out)):
+    case = get_case_study(args.case_study or DEFAULT_CASE_STUDY[args.layout])
+    for path in IMPORTERS[args.layout](args.src, _writable_dir(args.out), case):
         print(path)
 
 
 def cmd_benchmark(args):
     from marmot_hub.pipeline import run_benchmark
 
-    run_benchmark(args.preset, _writable_dir(args.out), args.seed)
+    run_benchmark(args.preset, args.out, _run_case_study(args, args.out), args.seed)
 
 
 def cmd_bench(args):
     from marmot_hub import bench
+    from marmot_hub.case_studies import DEFAULT, get_case_study
 
-    result = {"sim": bench.bench_sim, "train": bench.bench_train, "monitors": bench.bench_monitors}[args.what]()
+    run = {"sim": bench.bench_sim, "train": bench.bench_train, "monitors": bench.bench_monitors}[args.what]
+    result = run(get_case_study(args.case_study or DEFAULT))
     print(json.dumps(result, indent=None if args.json else 2))
 
 
@@ -150,8 +187,17 @@ def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="marmot", description="MarMot benchmark and hub for runtime monitors of DNN-driven vehicles")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
+    def case_study_option(p):
+        p.add_argument("--case-study", type=_case_study_name, metavar="NAME",
+                       help="registered case study (default: the run's, else leorover; see `marmot case-studies`)")
+
+    p = sub.add_parser("case-studies", help="list the registered case studies")
+    p.add_argument("--json", action="store_true", help="one JSON list")
+    p.set_defaults(func=cmd_case_studies)
+
     p = sub.add_parser("record", help="record the training (or evaluation) datasets into RUN/datasets")
-    p.add_argument("--preset", required=True, help="preset name (datasets/<name>.yaml) or a YAML path")
+    case_study_option(p)
+    p.add_argument("--preset", required=True, help="preset name (the case study's, see `marmot case-studies`) or a YAML path")
     p.add_argument("--out", required=True, type=Path, help="run folder")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--evaluation", action="store_true",
@@ -162,17 +208,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_record)
 
     p = sub.add_parser("train", help="train the preset's model zoo from RUN/datasets into RUN/models")
-    p.add_argument("--preset", required=True, help="recipe section of training/*.yaml: smoke, quick or paper")
+    case_study_option(p)
+    p.add_argument("--preset", required=True, help="recipe section of the case study's recipes: smoke, quick or paper")
     p.add_argument("--out", required=True, type=Path, help="run folder")
     p.set_defaults(func=cmd_train)
 
     p = sub.add_parser("drive", help="one closed-loop drive")
+    case_study_option(p)
     p.add_argument("--model", required=True, help="model folder, or 'expert'")
     p.add_argument("--circuit", required=True)
     p.add_argument("--laps", type=float, default=1.0)
     p.add_argument("--reverse", action="store_true", help="drive the circuit clockwise")
     p.add_argument("--anomaly", action="append", default=[], metavar="KIND:SEVERITY",
-                   help="corruption:severity (from frame 200) or environmental[:intensity[:position[:side]]]")
+                   help="corruption:severity (from the anomaly onset, 20 s) or environmental[:intensity[:position[:side]]]")
     p.add_argument("--mr", help="feed the model the follow-up frame of this metamorphic relation (MR1..MR5)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", action="store_true")
@@ -204,17 +252,20 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("import", help="convert a published raw recording layout into LeRobot datasets")
     p.add_argument("layout", choices=["marmot-zenodo", "udacity-ase22"])
+    case_study_option(p)
     p.add_argument("src", type=Path, metavar="SRC")
     p.add_argument("--out", required=True, type=Path)
     p.set_defaults(func=cmd_import)
 
     p = sub.add_parser("benchmark", help="run every stage of the benchmark (cached)")
+    case_study_option(p)
     p.add_argument("--preset", required=True)
     p.add_argument("--out", required=True, type=Path)
     p.add_argument("--seed", type=int, default=0)
     p.set_defaults(func=cmd_benchmark)
 
     p = sub.add_parser("bench", help="micro-benchmarks, printed as JSON")
+    case_study_option(p)
     p.add_argument("what", choices=["sim", "train", "monitors"])
     p.add_argument("--json", action="store_true", help="one compact JSON object")
     p.set_defaults(func=cmd_bench)

@@ -28,13 +28,14 @@ def _mark(out: Path, stage: str, info: dict) -> None:
     write_json_atomic(out / STAGES_DIR / f"{stage}.json", info)
 
 
-def run_benchmark(preset_name: str, out: Path, seed: int = 0) -> dict:
-    """Run the stages that are not done yet; a stage cut off halfway resumes where it stopped."""
-    preset = load_preset(preset_name)
+def run_benchmark(preset_name: str, out: Path, case, seed: int = 0) -> dict:
+    """Run the stages of a case study's benchmark that are not done yet; a stage cut off halfway
+    resumes where it stopped."""
+    preset = load_preset(preset_name, case)
     stages = {
-        "record": lambda: {"datasets": [str(p) for p in record_training(preset, out, seed, resume=True)]},
-        "train": lambda: {"models": len(train_zoo(preset_name, out))},
-        "evalrecord": lambda: {"datasets": [str(p) for p in record_evaluation(preset, out, seed, resume=True)]},
+        "record": lambda: {"datasets": [str(p) for p in record_training(preset, out, case, seed, resume=True)]},
+        "train": lambda: {"models": len(train_zoo(preset_name, out, case))},
+        "evalrecord": lambda: {"datasets": [str(p) for p in record_evaluation(preset, out, case, seed, resume=True)]},
         "score": lambda: {"rows": len(score_run(out))},
         "evaluate": lambda: _headline(evaluate_run(out)),
     }
@@ -48,7 +49,7 @@ def run_benchmark(preset_name: str, out: Path, seed: int = 0) -> dict:
         info["seconds"] = round(time.perf_counter() - start, 1)
         _mark(out, stage, info)
         summary[stage] = f"{info['seconds']} s"
-    print(f"marmot benchmark --preset {preset_name} --out {out}")
+    print(f"marmot benchmark --case-study {case.name} --preset {preset_name} --out {out}")
     for stage, state in summary.items():
         print(f"{stage:>12}: {state}")
     for line in json.loads((out / STAGES_DIR / "evaluate.json").read_text())["headline"]:

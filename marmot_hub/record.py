@@ -3,38 +3,30 @@
 Training recordings are driven by the expert; evaluation recordings (paper §4.2) by the run's
 trained models, in closed loop, each episode filed by what happened (out of bounds or not).
 
-Presets are YAML files under the top-level `datasets/` folder (or any path), parsed into the
-typed dataclasses below with draccus. Every episode's seed derives from (run seed, dataset,
+Presets are YAML files shipped with each case study (or any path), parsed into the typed
+dataclasses below with draccus; the case study's world builds and drives the scenarios. Every episode's seed derives from (run seed, dataset,
 episode index), so a resumed recording produces exactly the episodes a fresh one would.
 """
 
 from __future__ import annotations
 
-import json
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import draccus
 import numpy as np
 from tqdm import tqdm
 
-from marmot_hub.datasets import EpisodeWriter, completed_episodes
+from marmot_hub.datasets import EpisodeAnnotation, EpisodeWriter, completed_episodes
 from marmot_hub.errors import MarmotError
-from marmot_hub.sim.circuits import CIRCUITS
-from marmot_hub.sim.drivers import Expert, ExpertConfig, ModelDriver
-from marmot_hub.sim.environment import EnvironmentalAnomaly, parse_environmental
-from marmot_hub.sim.episode import STATE_NAMES, Corruption, Scenario, run_episode
-
-PRESET_DIR = Path(__file__).resolve().parents[1] / "datasets"
-TASK = "Follow the lane between the two tape lines."
-DRIVING_MODEL = "leorover-dnn"  # the original driving model of a run (SPEC §5)
+from marmot_hub.models import ModelIndex
 
 
 @dataclass
 class TrainingRecording:
     """Expert laps on the training circuits, alternating direction, from perturbed starts."""
 
-    circuits: list[str] = field(default_factory=lambda: ["train-1", "train-2"])
+    circuits: list[str] = field(default_factory=list)
     episodes_per_circuit: int = 2
     laps: float = 1.0
     perturb_rate: float = 0.3  # expert perturbations per second
@@ -42,23 +34,13 @@ class TrainingRecording:
     start_heading: float = 0.3  # rad, uniform +-
 
 
-# Paper §4.2 / SPEC §11: severities of the drives aimed at each set (misbehaving / non-misbehaving).
-PAPER_MISBEHAVING = {"brightness": [3, 5], "contrast": [1, 3], "defocus_blur": [3, 5], "fog": [3, 5],
-                     "gaussian_blur": [3, 5], "gaussian_noise": [1, 3], "impulse_noise": [3, 5], "jpeg": [3, 5],
-                     "pixelate": [3, 5], "saturate": [3, 5], "shot_noise": [1, 3], "spatter": [2, 3],
-                     "speckle_noise": [1, 3]}
-PAPER_NON_MISBEHAVING = {"brightness": [2], "contrast": [0], "defocus_blur": [2], "fog": [2], "gaussian_blur": [2],
-                         "gaussian_noise": [0], "impulse_noise": [2], "jpeg": [2], "pixelate": [2], "saturate": [1],
-                         "shot_noise": [0], "spatter": [1], "speckle_noise": [0]}
-
-
 @dataclass
 class CorruptionDrives:
-    """Image corruptions from frame 200; the severities of the drives aimed at each set."""
+    """Image corruptions from the anomaly onset; the severities of the drives aimed at each set."""
 
     repeats: int = 2  # drives per (kind, severity)
-    misbehaving: dict[str, list[int]] = field(default_factory=lambda: dict(PAPER_MISBEHAVING))
-    non_misbehaving: dict[str, list[int]] = field(default_factory=lambda: dict(PAPER_NON_MISBEHAVING))
+    misbehaving: dict[str, list[int]] = field(default_factory=dict)
+    non_misbehaving: dict[str, list[int]] = field(default_factory=dict)
 
 
 @dataclass
@@ -78,12 +60,12 @@ class EvaluationRecording:
     A drive's set is only its aim: every episode is filed by what happened in the closed loop
     (out of bounds or not), and the report counts aims against outcomes."""
 
-    circuits: list[str] = field(default_factory=lambda: ["circuit-1", "circuit-2"])
+    circuits: list[str] = field(default_factory=list)
     laps: float = 1.0
     start_lateral: float = 0.05  # m, uniform +-
     start_heading: float = 0.1  # rad, uniform +-
     threshold: int = 7  # nominal laps of the first circuit that set the thresholds
-    nominal: dict[str, int] = field(default_factory=lambda: {"circuit-1": 30, "circuit-2": 35})
+    nominal: dict[str, int] = field(default_factory=dict)  # nominal laps per circuit
     external_filter: CorruptionDrives = field(default_factory=CorruptionDrives)
     external_environmental: EnvironmentalDrives = field(default_factory=EnvironmentalDrives)
     internal_per_config: int = 5  # drives per mutant configuration, its models taking turns
@@ -95,41 +77,37 @@ class DatasetPreset:
     evaluation: EvaluationRecording = field(default_factory=EvaluationRecording)
 
 
-def preset_names() -> list[str]:
-    return sorted(p.stem for p in PRESET_DIR.glob("*.yaml"))
-
-
-def load_preset(name: str) -> DatasetPreset:
-    """A preset by name (datasets/<name>.yaml) or by path to a YAML file."""
-    path = Path(name) if name.endswith((".yaml", ".yml")) else PRESET_DIR / f"{name}.yaml"
-    if not path.is_file():
-        raise MarmotError(f"unknown preset {name!r}; valid: {', '.join(preset_names())} or a path to a .yaml file")
+def load_preset(name: str, case) -> DatasetPreset:
+    """A case study's preset by name, or a YAML file by path."""
+    path = case.preset_file(name)
     try:
         preset = draccus.load(DatasetPreset, path)
     except Exception as exc:  # draccus reports the field; keep it to one line
         raise MarmotError(f"{path}: invalid preset: {' '.join(str(exc).split())}") from None
-    _check_preset(preset, path)
+    _check_preset(preset, path, case.world)
     return preset
 
 
-def _check_preset(preset: DatasetPreset, path: Path) -> None:
+def _check_preset(preset: DatasetPreset, path: Path, world) -> None:
     """Every name in the preset exists, so that a typo fails before hours of driving."""
     ev = preset.evaluation
     for where, circuits in (("training.circuits", preset.training.circuits), ("evaluation.circuits", ev.circuits),
                             ("evaluation.nominal", list(ev.nominal))):
         for circuit in circuits:
-            if circuit not in CIRCUITS:
-                raise MarmotError(f"{path}: {where}: unknown circuit {circuit!r}; valid: {', '.join(CIRCUITS)}")
+            try:
+                world.circuit(circuit)
+            except MarmotError as exc:
+                raise MarmotError(f"{path}: {where}: {exc}") from None
     for target in TARGETS:
         for kind, severities in getattr(ev.external_filter, target).items():
             for severity in severities:
                 try:
-                    Corruption(kind, severity)
+                    world.corruption(kind, severity)
                 except MarmotError as exc:
                     raise MarmotError(f"{path}: evaluation.external_filter.{target}: {exc}") from None
         for spec in getattr(ev.external_environmental, target):
             try:
-                parse_environmental(spec)
+                world.parse_anomaly(spec)
             except MarmotError as exc:
                 raise MarmotError(f"{path}: evaluation.external_environmental.{target}: {exc}") from None
 
@@ -139,38 +117,22 @@ def episode_seed(seed: int, dataset: str, index: int) -> int:
     return int(np.random.SeedSequence([seed, *dataset.encode(), index]).generate_state(1)[0])
 
 
-def training_scenario(cfg: TrainingRecording, circuit: str, rng: np.random.Generator, index: int) -> Scenario:
-    return Scenario(
-        circuit,
-        reverse=index % 2 == 1,
-        laps=cfg.laps,
-        start=float(rng.uniform()),
-        start_lateral=float(rng.uniform(-cfg.start_lateral, cfg.start_lateral)),
-        start_heading=float(rng.uniform(-cfg.start_heading, cfg.start_heading)),
-    )
-
-
-def record_training(preset: DatasetPreset, out: Path, seed: int = 0, *, overwrite=False, resume=False) -> list[Path]:
-    """Record the preset's training datasets into out/datasets/training-<circuit>; returns their paths."""
-    cfg = preset.training
-    paths = []
+def record_training(preset: DatasetPreset, out: Path, case, seed: int = 0, *, overwrite=False, resume=False) -> list[Path]:
+    """Record the preset's training datasets of a case study into out/datasets/training-<circuit>."""
+    cfg, world, paths = preset.training, case.world, []
     for circuit in cfg.circuits:
         name = f"training-{circuit}"
         root = Path(out) / "datasets" / name
-        with EpisodeWriter(root, f"marmot/{name}", STATE_NAMES, resume=resume, overwrite=overwrite) as writer:
+        with EpisodeWriter(root, f"marmot/{name}", case, world.state_names, resume=resume, overwrite=overwrite) as writer:
             start = completed_episodes(root) if resume else 0
             for index in tqdm(range(start, cfg.episodes_per_circuit), desc=f"record {name}", unit="episode"):
                 ep_seed = episode_seed(seed, name, index)
-                rng = np.random.default_rng(ep_seed)
-                scenario = training_scenario(cfg, circuit, rng, index)
-                expert = Expert(ExpertConfig(perturb_rate=cfg.perturb_rate))
-                episode = run_episode(scenario, expert, seed=ep_seed)
-                writer.add_episode(episode.frames, {
-                    "group": "training", "circuit": circuit, "direction": "cw" if scenario.reverse else "ccw",
-                    "anomaly": None, "severity": None, "onset_frame": episode.onset_frame,
-                    "oob_frame": episode.oob_frame, "laps_completed": episode.laps_completed,
-                    "num_frames": episode.num_frames, "driver": "expert", "seed": ep_seed,
-                }, TASK)
+                scenario = world.training_scenario(cfg, circuit, np.random.default_rng(ep_seed), index)
+                episode = world.run_episode(scenario, world.expert(cfg.perturb_rate), ep_seed)
+                writer.add_episode(episode.frames, EpisodeAnnotation(
+                    case.name, "training", circuit, episode.num_frames, "expert", ep_seed,
+                    direction="cw" if scenario.reverse else "ccw", onset_frame=episode.onset_frame,
+                    oob_frame=episode.oob_frame, laps_completed=episode.laps_completed), case.task)
         paths.append(root)
     return paths
 
@@ -194,26 +156,28 @@ class Drive:
         return f"{self.group}-{self.circuit}"
 
 
-def plan_evaluation(cfg: EvaluationRecording, index: list[dict]) -> dict[str, list[Drive]]:
-    """Every evaluation drive, by dataset, in recording order. Mutants come from the model index."""
+def plan_evaluation(cfg: EvaluationRecording, index: ModelIndex) -> dict[str, list[Drive]]:
+    """Every evaluation drive, by dataset, in recording order. The original model and the mutants
+    come from the model index."""
     plan: dict[str, list[Drive]] = {}
+    driving, entries = index.driving_model, index.entries
 
     def add(drive: Drive, times: int = 1):
         plan.setdefault(drive.dataset, []).extend([drive] * times)
 
-    add(Drive("threshold", cfg.circuits[0], DRIVING_MODEL), cfg.threshold)
+    add(Drive("threshold", cfg.circuits[0], driving), cfg.threshold)
     for circuit in cfg.circuits:
-        add(Drive("nominal", circuit, DRIVING_MODEL), cfg.nominal.get(circuit, 0))
+        add(Drive("nominal", circuit, driving), cfg.nominal.get(circuit, 0))
         for target in TARGETS:
             for kind, severities in getattr(cfg.external_filter, target).items():
                 for severity in severities:
-                    add(Drive("external_filter", circuit, DRIVING_MODEL, target, kind, str(severity)), cfg.external_filter.repeats)
+                    add(Drive("external_filter", circuit, driving, target, kind, str(severity)), cfg.external_filter.repeats)
             for spec in getattr(cfg.external_environmental, target):
                 kind, _, setting = spec.partition(":")
-                add(Drive("external_environmental", circuit, DRIVING_MODEL, target, kind, setting or None),
+                add(Drive("external_environmental", circuit, driving, target, kind, setting or None),
                     cfg.external_environmental.repeats)
             configs: dict[str, list[dict]] = {}
-            for entry in index:
+            for entry in entries:
                 if entry["role"] == "mutant" and entry["mutant_set"] == target:
                     configs.setdefault(entry["belongs_to"], []).append(entry)
             for models in configs.values():
@@ -223,40 +187,7 @@ def plan_evaluation(cfg: EvaluationRecording, index: list[dict]) -> dict[str, li
     return {name: drives for name, drives in plan.items() if drives}
 
 
-def evaluation_scenario(cfg: EvaluationRecording, drive: Drive, rng: np.random.Generator) -> Scenario:
-    """The drive's scenario; its start (and jitter) drawn from the episode's generator."""
-    corruption, environment, start = None, (), float(rng.uniform())
-    if drive.group == "external_filter":
-        corruption = Corruption(drive.anomaly, int(drive.severity))
-    elif drive.group == "external_environmental":
-        anomaly = parse_environmental(f"{drive.anomaly}:{drive.severity}" if drive.severity else drive.anomaly)
-        environment = (anomaly,)
-        start = (anomaly.position - cfg.external_environmental.lead + 0.05 * start) % 1.0
-    return Scenario(
-        drive.circuit, laps=cfg.laps, start=start,
-        start_lateral=float(rng.uniform(-cfg.start_lateral, cfg.start_lateral)),
-        start_heading=float(rng.uniform(-cfg.start_heading, cfg.start_heading)),
-        corruption=corruption, environment=environment,
-    )
-
-
-def scenario_record(scenario: Scenario) -> dict:
-    """The scenario as stored in an episode's annotation: enough to drive it again."""
-    c = scenario.corruption
-    return {**{k: getattr(scenario, k) for k in ("circuit", "reverse", "laps", "start", "start_lateral",
-                                                  "start_heading", "max_seconds", "frames_after_oob")},
-            "corruption": None if c is None else {"kind": c.kind, "severity": c.severity, "onset_frame": c.onset_frame},
-            "environment": [asdict(a) for a in scenario.environment]}
-
-
-def scenario_from_record(record: dict) -> Scenario:
-    c = record["corruption"]
-    return Scenario(**{k: v for k, v in record.items() if k not in ("corruption", "environment")},
-                    corruption=None if c is None else Corruption(**c),
-                    environment=tuple(EnvironmentalAnomaly(**a) for a in record["environment"]))
-
-
-def record_evaluation(preset: DatasetPreset, out: Path, seed: int = 0, *, overwrite=False, resume=False) -> list[Path]:
+def record_evaluation(preset: DatasetPreset, out: Path, case, seed: int = 0, *, overwrite=False, resume=False) -> list[Path]:
     """Drive the run's models through every planned evaluation drive into out/datasets/<group>-<circuit>.
 
     The original model drives the threshold, nominal and external drives, each mutant its internal
@@ -264,15 +195,10 @@ def record_evaluation(preset: DatasetPreset, out: Path, seed: int = 0, *, overwr
     from marmot_hub.models import load_model
 
     models_dir = Path(out) / "models"
-    index_file = models_dir / "index.json"
-    try:
-        index = json.loads(index_file.read_text())
-    except FileNotFoundError:
-        raise MarmotError(f"{index_file}: no model index (run `marmot train --out {out}` first)") from None
-    cfg, loaded, paths = preset.evaluation, {}, []
-    for name, drives in plan_evaluation(cfg, index).items():
+    cfg, world, loaded, paths = preset.evaluation, case.world, {}, []
+    for name, drives in plan_evaluation(cfg, ModelIndex(models_dir)).items():
         root = Path(out) / "datasets" / name
-        with EpisodeWriter(root, f"marmot/{name}", STATE_NAMES, resume=resume, overwrite=overwrite) as writer:
+        with EpisodeWriter(root, f"marmot/{name}", case, world.state_names, resume=resume, overwrite=overwrite) as writer:
             start = completed_episodes(root) if resume else 0
             for i in tqdm(range(start, len(drives)), desc=f"record {name}", unit="episode"):
                 drive = drives[i]
@@ -280,16 +206,13 @@ def record_evaluation(preset: DatasetPreset, out: Path, seed: int = 0, *, overwr
                     loaded = {drive.driver: load_model(models_dir / drive.driver)}  # one model in memory at a time
                 model = loaded[drive.driver]
                 ep_seed = episode_seed(seed, name, i)
-                scenario = evaluation_scenario(cfg, drive, np.random.default_rng(ep_seed))
-                episode = run_episode(scenario, ModelDriver(lambda frame: model.predict(frame[None])[0]), seed=ep_seed)
-                onset = 0 if drive.group == "internal" else episode.onset_frame
-                writer.add_episode(episode.frames, {
-                    "group": drive.group, "circuit": drive.circuit, "direction": "ccw",
-                    "anomaly": drive.anomaly, "severity": drive.severity, "target": drive.target,
-                    "onset_frame": onset, "oob_frame": episode.oob_frame,
-                    "misbehaved": episode.oob_frame is not None, "laps_completed": episode.laps_completed,
-                    "num_frames": episode.num_frames, "driver": drive.driver, "seed": ep_seed,
-                    "scenario": scenario_record(scenario),
-                }, TASK)
+                scenario = world.evaluation_scenario(cfg, drive, np.random.default_rng(ep_seed))
+                episode = world.run_episode(scenario, world.model_driver(lambda frame: model.predict(frame[None])[0]), ep_seed)
+                writer.add_episode(episode.frames, EpisodeAnnotation(
+                    case.name, drive.group, drive.circuit, episode.num_frames, drive.driver, ep_seed,
+                    anomaly=drive.anomaly, severity=drive.severity, target=drive.target,
+                    onset_frame=0 if drive.group == "internal" else episode.onset_frame, oob_frame=episode.oob_frame,
+                    direction="ccw", laps_completed=episode.laps_completed, scenario=world.scenario_record(scenario)),
+                    case.task)
         paths.append(root)
     return paths

@@ -9,16 +9,15 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from marmot_hub.case_studies import get_case_study
 from marmot_hub.datasets import iter_episodes, read_episodes
 from marmot_hub.evaluation import compute_metrics
-from marmot_hub.evaluation.protocol import ANOMALY_GROUPS, REACTION_FRAMES
+from marmot_hub.evaluation.protocol import ANOMALY_GROUPS
 from marmot_hub.monitors import MONITOR_NAMES
-from marmot_hub.record import scenario_from_record
-from marmot_hub.sim.drivers import ModelDriver
-from marmot_hub.sim.episode import run_episode
 from test_cli import error_line, marmot
 
 TESTS = Path(__file__).resolve().parent
+LEOROVER = get_case_study("leorover")
 pytestmark = pytest.mark.slow
 
 
@@ -42,10 +41,11 @@ def test_every_output_is_there_and_well_formed(smoke):
         assert n == frames[dataset, index], (monitor, dataset, index)
     assert len(per_episode) == len(MONITOR_NAMES) * len(episodes)
     metrics = json.loads((run / "metrics.json").read_text())
-    assert metrics["protocol"] == "per_recording" and set(metrics["thresholds"]) == set(MONITOR_NAMES)
+    assert metrics["protocol"] == "per_recording" and metrics["case_study"] == "leorover"
+    assert set(metrics["thresholds"]) == set(MONITOR_NAMES)
     circuits = sorted(set(episodes["circuit"]))
     assert len(metrics["results"]) == len(MONITOR_NAMES) * len(circuits) * (1 + 2 * len(ANOMALY_GROUPS))
-    assert len(metrics["reaction"]) == len(MONITOR_NAMES) * len(circuits) * len(ANOMALY_GROUPS) * len(REACTION_FRAMES)
+    assert len(metrics["reaction"]) == len(MONITOR_NAMES) * len(circuits) * len(ANOMALY_GROUPS) * len(LEOROVER.reaction_frames)
     assert {c["monitor"] for c in metrics["cost"]} == set(MONITOR_NAMES)
     report = (run / "report.md").read_text()
     for circuit in circuits:
@@ -66,7 +66,7 @@ def test_a_rerun_skips_every_finished_stage(smoke):
 def test_metrics_are_recomputed_from_the_two_tables_alone(smoke):
     run, _ = smoke
     recomputed = compute_metrics(pd.read_parquet(run / "episodes.parquet"), pd.read_parquet(run / "scores.parquet"),
-                                 json.loads((run / "cost.json").read_text()))
+                                 LEOROVER, json.loads((run / "cost.json").read_text()))
     assert json.loads(json.dumps(recomputed).replace("NaN", "null")) == json.loads((run / "metrics.json").read_text())
 
 
@@ -81,9 +81,9 @@ def test_every_oob_replays_from_the_recorded_actions(smoke):
         for annotation, frames in iter_episodes(root):
             if annotation["oob_frame"] is None and replayed:
                 continue
-            actions = iter(frames["action"])
-            episode = run_episode(scenario_from_record(annotation["scenario"]), ModelDriver(lambda frame: next(actions)),
-                                  seed=annotation["seed"])
+            actions, world = iter(frames["action"]), LEOROVER.world
+            episode = world.run_episode(world.scenario_from_record(annotation["scenario"]),
+                                        world.model_driver(lambda frame: next(actions)), annotation["seed"])
             assert episode.oob_frame == annotation["oob_frame"], (root.name, annotation["episode_index"])
             assert np.array_equal(episode.frames["state"], frames["state"])
             assert np.array_equal(episode.frames["oob"], frames["oob"])

@@ -80,7 +80,7 @@ def test_existing_output_is_refused_unless_overwrite(smoke_run, tmp_path):
 def test_resume_completes_an_interrupted_recording(smoke_run, tmp_path):
     """A recording cut off after one episode resumes to exactly the uninterrupted result."""
     preset = tmp_path / "one.yaml"
-    text = (ROOT / "datasets" / "smoke.yaml").read_text()
+    text = (ROOT / "datasets" / "leorover" / "smoke.yaml").read_text()  # the package's preset, through the top-level link
     preset.write_text(text.replace("episodes_per_circuit: 2", "episodes_per_circuit: 1"))
     out = tmp_path / "cut"
     assert main(["record", "--preset", str(preset), "--out", str(out), "--seed", "1"]) == 0
@@ -104,6 +104,8 @@ def test_drive_expert_json():
     (["record", "--preset", "{tmp}/bad.yaml", "--out", "{tmp}/y"], "unknown circuit 'moon'"),
     (["record", "--preset", "smoke", "--out", "/proc/marmot-run"], "not writable"),
     (["bench", "gpu"], "invalid choice"),
+    (["drive", "--case-study", "mars", "--model", "expert", "--circuit", "circuit-1"], "unknown case study 'mars'; valid: leorover"),
+    (["benchmark", "--case-study", "mars", "--preset", "smoke", "--out", "{tmp}/z"], "unknown case study 'mars'; valid: leorover"),
     (["drive", "--model", "{tmp}/no-model", "--circuit", "circuit-1"], "no such model folder"),
     (["drive", "--model", "expert", "--circuit", "circuit-1", "--mr", "MR9"], "unknown metamorphic relation 'MR9'"),
 ])
@@ -116,18 +118,18 @@ def test_bad_input_exits_2_with_one_line(tmp_path, args, needle):
 
 def test_recorded_frames_replay_from_the_simulator(smoke_run):
     """An episode's stored frames and labels are exactly what the simulator gives for its seed."""
+    from marmot_hub.case_studies import get_case_study
     from marmot_hub.datasets import load_dataset
-    from marmot_hub.record import episode_seed, load_preset, training_scenario
-    from marmot_hub.sim.drivers import Expert, ExpertConfig
-    from marmot_hub.sim.episode import run_episode
+    from marmot_hub.record import episode_seed, load_preset
 
     root = smoke_run / "datasets" / "training-train-2"
     annotation = read_episodes(root)[1]
-    cfg = load_preset("smoke").training
+    case = get_case_study("leorover")
+    world, cfg = case.world, load_preset("smoke", case).training
     seed = episode_seed(1, "training-train-2", 1)
-    assert annotation["seed"] == seed
-    scenario = training_scenario(cfg, "train-2", np.random.default_rng(seed), 1)
-    episode = run_episode(scenario, Expert(ExpertConfig(perturb_rate=cfg.perturb_rate)), seed=seed)
+    assert annotation["seed"] == seed and annotation["case_study"] == "leorover"
+    scenario = world.training_scenario(cfg, "train-2", np.random.default_rng(seed), 1)
+    episode = world.run_episode(scenario, world.expert(cfg.perturb_rate), seed)
     ds = load_dataset(root)
     start = read_episodes(root)[0]["num_frames"]
     assert episode.num_frames == annotation["num_frames"]
@@ -136,3 +138,25 @@ def test_recorded_frames_replay_from_the_simulator(smoke_run):
         image = (item["observation.images.front"].permute(1, 2, 0).numpy() * 255).round().astype(np.uint8)
         assert np.array_equal(image, episode.frames["image"][t])
         assert np.allclose(item["action"].numpy(), episode.frames["action"][t])
+
+
+def test_case_studies_lists_the_registry():
+    status, out, _ = marmot("case-studies", "--json")
+    (leorover,) = json.loads(out)
+    assert status == 0 and leorover["name"] == "leorover" and leorover["fps"] == 10
+    assert leorover["image_shape"] == [120, 160, 3] and leorover["action_names"] == ["linear", "angular"]
+    assert leorover["steering"] == "angular" and leorover["driving_model"] == "leorover-dnn"
+    assert leorover["evaluation_tracks"] == ["circuit-1", "circuit-2"] and leorover["presets"] == ["paper", "quick", "smoke"]
+    assert len(leorover["anomalies"]["external_filter"]) == 13 and len(leorover["anomalies"]["external_environmental"]) == 7
+
+
+def test_a_run_remembers_its_case_study(smoke_run, tmp_path):
+    """Every dataset's annotations and RUN/run.json name the case study; a run refuses another."""
+    assert json.loads((smoke_run / "run.json").read_text()) == {"case_study": "leorover"}
+    assert {e["case_study"] for e in read_episodes(smoke_run / "datasets" / "training-train-1")} == {"leorover"}
+    (smoke_run / "run.json").write_text(json.dumps({"case_study": "dave9"}))
+    try:
+        status, _, err = marmot("record", "--preset", "smoke", "--out", str(smoke_run), "--resume")
+        assert status == 2 and "unknown case study 'dave9'" in error_line(err)
+    finally:
+        (smoke_run / "run.json").write_text(json.dumps({"case_study": "leorover"}))

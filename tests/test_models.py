@@ -6,19 +6,20 @@ import numpy as np
 import pytest
 import torch
 
+from marmot_hub.case_studies import get_case_study
 from marmot_hub.errors import MarmotError
-from marmot_hub.models import LeoRoverConfig, LeoRoverNet, SelfOracleAutoencoder, SelfOracleConfig, load_model
+from marmot_hub.models import ARCHITECTURES, LeoRoverConfig, LeoRoverNet, SelfOracleAutoencoder, load_model
 from marmot_hub.training.augment import selforacle_augment
 from marmot_hub.training.mutations import Mutation, apply_mutation
 from marmot_hub.training.trainer import FitConfig, fit
-from marmot_hub.training.zoo import driving_loss
 
-FRAMES = np.random.default_rng(0).integers(0, 256, (6, 120, 160, 3), dtype=np.uint8)
+LEOROVER = get_case_study("leorover")
+FRAMES = np.random.default_rng(0).integers(0, 256, (6, *LEOROVER.image_shape), dtype=np.uint8)
 
 MODELS = [
     LeoRoverNet(LeoRoverConfig()),
     LeoRoverNet(LeoRoverConfig(mc_dropout=True)),
-    *[SelfOracleAutoencoder(SelfOracleConfig(kind=k)) for k in ("SAE", "DAE", "CAE", "VAE")],
+    *[SelfOracleAutoencoder(LEOROVER.autoencoder_config(k)) for k in ("SAE", "DAE", "CAE", "VAE")],
 ]
 
 
@@ -80,7 +81,7 @@ def test_bad_model_folders_give_one_line_errors(tmp_path):
     cases[tmp_path / "nowhere"] = "no such model folder"
     shapes = tmp_path / "shapes"
     LeoRoverNet(LeoRoverConfig()).save_pretrained(shapes)
-    SelfOracleAutoencoder(SelfOracleConfig()).save_pretrained(tmp_path / "ae")
+    SelfOracleAutoencoder(LEOROVER.autoencoder_config("SAE")).save_pretrained(tmp_path / "ae")
     (shapes / "model.safetensors").write_bytes((tmp_path / "ae" / "model.safetensors").read_bytes())
     cases[shapes] = "not loadable safetensors"
     for folder, needle in cases.items():
@@ -127,8 +128,24 @@ def test_fit_learns_and_is_deterministic():
     for _ in range(2):
         torch.manual_seed(1)
         model = LeoRoverNet(LeoRoverConfig())
-        results.append((fit(model, driving_loss, masks, labels, cfg, seed=1, desc="test"), model.state_dict()))
+        results.append((fit(model, LeoRoverNet.training_loss, masks, labels, cfg, seed=1, desc="test"), model.state_dict()))
     first, second = results
     assert first[0].val_loss < 0.5 * 0.7 * 0.0625  # well below predicting the mean angular command
     assert first[0].val_loss == second[0].val_loss
     assert all(torch.equal(first[1][k], second[1][k]) for k in first[1])
+
+
+def test_architecture_is_named_once_by_the_config():
+    """The modeling class is found from its config's architecture (lerobot's factory style)."""
+    assert ARCHITECTURES == {"leorover-net": LeoRoverNet, "selforacle-autoencoder": SelfOracleAutoencoder}
+    assert MODELS[0].architecture == LeoRoverConfig.architecture and MODELS[2].architecture == "selforacle-autoencoder"
+    assert MODELS[0].action_names == LEOROVER.action_names and MODELS[0].steering_index == LEOROVER.steering_index == 1
+
+
+def test_autoencoder_input_follows_the_case_study():
+    """The LeoRover autoencoders see the 120x160 frame without its top 40 rows, as YUV."""
+    config = LEOROVER.autoencoder_config("SAE")
+    assert (config.frame_shape, config.input_shape, config.crop_top) == ([120, 160], [80, 160], 40)
+    assert tuple(SelfOracleAutoencoder(config).preprocess(FRAMES).shape) == (6, 3, 80, 160)
+    with pytest.raises(ValueError, match="unknown autoencoder 'XAE'"):
+        SelfOracleAutoencoder(LEOROVER.autoencoder_config("XAE"))

@@ -7,17 +7,19 @@ import numpy as np
 import pytest
 import torch
 
+from marmot_hub.case_studies import get_case_study
 from marmot_hub.errors import MarmotError
-from marmot_hub.models import LeoRoverConfig, LeoRoverNet, SelfOracleAutoencoder, SelfOracleConfig
-from marmot_hub.monitors import (MONITOR_NAMES, LiveMonitor, MetamorphicMonitor, MonitorContext, ar_filter, build_monitor, checked_scores,
-                                 false_alarm_threshold, gamma_threshold, get_mr, paper_threshold)
+from marmot_hub.models import LeoRoverConfig, LeoRoverNet, SelfOracleAutoencoder
+from marmot_hub.monitors import (BUILT_IN, MONITOR_NAMES, LiveMonitor, MetamorphicSuite, MonitorContext, ar_filter, build_monitor,
+                                 checked_scores, false_alarm_threshold, gamma_threshold, get_mr, paper_threshold)
 from marmot_hub.sim.episode import Scenario, build_world
 
 RNG = np.random.default_rng(0)
+LEOROVER = get_case_study("leorover")
 
 
 def road_frames(n=24):
-    circuit, renderer = build_world(Scenario("circuit-1"))
+    circuit, renderer = build_world(Scenario("circuit-1"), LEOROVER.world)
     rng = np.random.default_rng(1)
     return np.stack([renderer.render(circuit.pose_at(s), rng) for s in np.linspace(0, 3, n)])
 
@@ -103,7 +105,7 @@ def models(tmp_path_factory):
                               ("leorover-dnn-ensemble-1", "ensemble_member", LeoRoverNet(LeoRoverConfig())),
                               ("leorover-dnn-ensemble-2", "ensemble_member", LeoRoverNet(LeoRoverConfig())),
                               ("leorover-dnn-mcdropout", "mcdropout", LeoRoverNet(LeoRoverConfig(mc_dropout=True))),
-                              *[(f"selforacle-{k.lower()}", "autoencoder", SelfOracleAutoencoder(SelfOracleConfig(kind=k)))
+                              *[(f"selforacle-{k.lower()}", "autoencoder", SelfOracleAutoencoder(LEOROVER.autoencoder_config(k)))
                                 for k in ("SAE", "DAE", "CAE", "VAE")]]:
         model.save_pretrained(root / name)
         index.append({"name": name, "role": role, "belongs_to": None if role == "driving" else "leorover-dnn",
@@ -127,13 +129,13 @@ def test_online_and_offline_scores_agree(models, name):
 
 def test_all_mrs_in_one_call_match_the_single_monitors(models):
     frames = road_frames(8)
-    suite = MetamorphicMonitor(build_monitor("MR1", MonitorContext(models)).model, [get_mr(f"MR{i}") for i in range(1, 6)])
-    suite.start_episode(3)
-    together = suite.score_all(frames)
+    suite = MetamorphicSuite(build_monitor("MR1", MonitorContext(models)).suite.model, [get_mr(f"MR{i}") for i in range(1, 6)])
+    together = suite.score(frames, seed=3, batch_size=3)
     for i in range(5):
         single = build_monitor(f"MR{i + 1}", MonitorContext(models))
         single.start_episode(3)
-        assert np.allclose(together[:, i], single.score_batch(frames), rtol=1e-5, atol=1e-7)
+        assert single.score_batch(frames[:2]).shape == (2,)  # one score per frame, whatever the monitor
+        assert np.allclose(together[f"MR{i + 1}"], single.score(frames, seed=3), rtol=1e-5, atol=1e-7)
 
 
 def test_mc_dropout_passes_differ_and_reset_per_episode(models):
@@ -186,8 +188,13 @@ def test_bench_monitors_reports_every_key_of_spec_12():
     """The keys only, from a tiny run: speed itself is measured by `marmot bench`, never in tests."""
     from marmot_hub.bench import bench_monitors
 
-    result = bench_monitors(frames=4, rounds=1)
+    result = bench_monitors(LEOROVER, frames=4, rounds=1)
     assert {"driving_model_online_ms", "mr_all_online_ms", "mr_frame_loop_fps", "mr_all_offline_fps"} <= set(result)
     assert list(result["monitors"]) == list(MONITOR_NAMES)
     for row in result["monitors"].values():
         assert row["online_ms"] > 0 and row["offline_fps"] > 0 and row["rss_mb"] > 0
+
+
+def test_monitor_names_are_the_registrations():
+    assert MONITOR_NAMES == tuple(BUILT_IN) == ("MR1", "MR2", "MR3", "MR4", "MR5", "SelfOracle-SAE", "SelfOracle-DAE",
+                                                "SelfOracle-CAE", "SelfOracle-VAE", "Ensemble", "MCDropout")

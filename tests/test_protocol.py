@@ -6,7 +6,10 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from marmot_hub.case_studies import get_case_study
 from marmot_hub.evaluation import compute_metrics
+
+LEOROVER = get_case_study("leorover")
 
 NOMINAL_FIELDS = dict(anomaly=None, severity=None, target=None, driver="leorover-dnn")
 
@@ -45,7 +48,7 @@ def _row(metrics, group, misbehaved):
 
 
 def test_hand_computed_case():
-    metrics = compute_metrics(*_tables(HAND_CASE))
+    metrics = compute_metrics(*_tables(HAND_CASE), LEOROVER)
     assert metrics["thresholds"]["M"] == pytest.approx(1.1)
     nominal = _row(metrics, "nominal", False)
     assert (nominal["fp"], nominal["tn"], nominal["fpr"]) == (1, 1, 0.5)
@@ -140,7 +143,7 @@ def test_metrics_match_an_independent_implementation():
             index += 1
     episodes, scores = _tables(cases, "A")
     scores = pd.concat([scores, scores.assign(monitor="B", score_filtered=scores["score_filtered"] ** 2)], ignore_index=True)
-    metrics = compute_metrics(episodes, scores)
+    metrics = compute_metrics(episodes, scores, LEOROVER)
     expected = _independent_metrics(episodes, scores)
     assert len(expected) == 2 * 3 * 2
     for (m, c, g, mis), want in expected.items():
@@ -153,7 +156,7 @@ def test_metrics_match_an_independent_implementation():
 
 
 def test_exact_areas_beside_the_paper_ones():
-    metrics = compute_metrics(*_tables(HAND_CASE))
+    metrics = compute_metrics(*_tables(HAND_CASE), LEOROVER)
     mis = _row(metrics, "external_filter", True)
     # positives [2.0, 0.3, none counted] vs negatives [0.5, 1.2]: pairs won 2 of 6
     assert mis["auc_roc_rank"] == pytest.approx(2 / 6)

@@ -8,16 +8,18 @@ import textwrap
 import numpy as np
 import pytest
 
+from marmot_hub.case_studies import get_case_study
 from marmot_hub.datasets import (
     ANNOTATIONS,
+    EpisodeAnnotation,
     EpisodeWriter,
     completed_episodes,
-    episode_features,
     load_dataset,
     read_episodes,
 )
 
 STATE = ["x", "y", "heading"]
+LEOROVER = get_case_study("leorover")
 
 
 def make_frames(seed, n=15):
@@ -32,12 +34,11 @@ def make_frames(seed, n=15):
 
 
 def annotation(seed):
-    return {"group": "nominal", "circuit": "circuit-1", "anomaly": None, "severity": None,
-            "onset_frame": None, "oob_frame": 12, "driver": "leorover-dnn", "seed": np.int64(seed)}
+    return EpisodeAnnotation("leorover", "nominal", "circuit-1", 15, "leorover-dnn", np.int64(seed), oob_frame=12)
 
 
 def write(root, seeds, **kw):
-    with EpisodeWriter(root, "marmot/test", STATE, **kw) as w:
+    with EpisodeWriter(root, "marmot/test", LEOROVER, STATE, **kw) as w:
         for s in seeds:
             w.add_episode(make_frames(s), annotation(s), "drive one lap")
     return w
@@ -61,7 +62,7 @@ def assert_matches(ds, episodes):
 
 
 def test_features_declare_bool_flags_and_names():
-    f = episode_features(STATE)
+    f = LEOROVER.features(STATE)
     assert f["observation.images.front"]["dtype"] == "image"
     assert f["observation.state"]["names"] == STATE and f["action"]["names"] == ["linear", "angular"]
     assert f["anomaly"]["dtype"] == f["oob"]["dtype"] == "bool"
@@ -76,7 +77,7 @@ def test_round_trip_is_lossless_and_annotated(tmp_path):
     assert [e["episode_index"] for e in eps] == [0, 1] and eps[0]["seed"] == 1 and eps[1]["oob_frame"] == 12
     assert completed_episodes(root) == 2 and completed_episodes(tmp_path / "none") == 0
     with pytest.raises(FileExistsError, match="ds"):
-        EpisodeWriter(root, "marmot/test", STATE)
+        EpisodeWriter(root, "marmot/test", LEOROVER, STATE)
     assert write(root, [3], overwrite=True).num_episodes == 1
 
 
@@ -103,7 +104,7 @@ def test_crash_before_finalize_keeps_committed_episodes(tmp_path):
     root = tmp_path / "ds"
     run_python(f"""
         from lerobot.datasets.lerobot_dataset import LeRobotDataset
-        w = EpisodeWriter({str(root)!r}, "marmot/test", STATE)
+        w = EpisodeWriter({str(root)!r}, "marmot/test", get_case_study("leorover"), STATE)
         w.add_episode(make_frames(1), annotation(1), "drive one lap")
         LeRobotDataset.finalize = lambda self: os._exit(3)
         w.add_episode(make_frames(2), annotation(2), "drive one lap")
@@ -128,7 +129,7 @@ def test_failure_inside_lerobot_rolls_back(tmp_path, monkeypatch):
         raise OSError("disk full")
 
     monkeypatch.setattr(LeRobotDatasetMetadata, "save_episode", broken)
-    w = EpisodeWriter(root, "marmot/test", STATE, resume=True)
+    w = EpisodeWriter(root, "marmot/test", LEOROVER, STATE, resume=True)
     with pytest.raises(OSError, match="disk full"):
         w.add_episode(make_frames(2), annotation(2), "another task")
     ds = load_dataset(root)
@@ -155,7 +156,7 @@ def test_identical_input_gives_identical_files(tmp_path):
     ("oob", None),
 ])
 def test_bad_frames_raise_one_line(tmp_path, field, bad):
-    w = EpisodeWriter(tmp_path / "ds", "marmot/test", STATE)
+    w = EpisodeWriter(tmp_path / "ds", "marmot/test", LEOROVER, STATE)
     frames = make_frames(0)
     if bad is None:
         del frames[field]
@@ -167,14 +168,14 @@ def test_bad_frames_raise_one_line(tmp_path, field, bad):
 
 
 def test_bad_annotation_and_foreign_folder(tmp_path):
-    w = EpisodeWriter(tmp_path / "ds", "marmot/test", STATE)
+    w = EpisodeWriter(tmp_path / "ds", "marmot/test", LEOROVER, STATE)
     with pytest.raises(ValueError, match="annotation: .*object"):
-        w.add_episode(make_frames(0), {"driver": object()}, "drive one lap")
+        w.add_episode(make_frames(0), EpisodeAnnotation("leorover", "nominal", "c", 15, object(), 0), "drive one lap")
     (tmp_path / "notes").mkdir()
     (tmp_path / "notes" / "todo.txt").write_text("keep me")
     for kw in ({}, {"overwrite": True}, {"resume": True}):
         with pytest.raises(FileExistsError, match="not a dataset"):
-            EpisodeWriter(tmp_path / "notes", "marmot/test", STATE, **kw)
+            EpisodeWriter(tmp_path / "notes", "marmot/test", LEOROVER, STATE, **kw)
     assert (tmp_path / "notes" / "todo.txt").exists()
 
 

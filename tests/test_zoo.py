@@ -10,6 +10,7 @@ from huggingface_hub import ModelCard
 
 from marmot_hub.cli import main
 from marmot_hub.models import ARCHITECTURES, load_model
+from marmot_hub.case_studies import get_case_study
 from marmot_hub.training.zoo import plan_zoo
 
 ROLES = {"driving", "mutant", "ensemble_member", "mcdropout", "autoencoder"}
@@ -26,7 +27,7 @@ def smoke_zoo(tmp_path_factory):
 def test_smoke_zoo_is_complete_and_indexed(smoke_zoo):
     index = json.loads((smoke_zoo / "models" / "index.json").read_text())
     names = [e["name"] for e in index]
-    assert names == [s.name for s in plan_zoo("smoke")]
+    assert names == [s.name for s in plan_zoo("smoke", get_case_study("leorover"))]
     assert {e["role"] for e in index} == ROLES
     assert [e["name"] for e in index if e["role"] == "driving"] == ["leorover-dnn"]
     assert {e["kind"] for e in index if e["role"] == "autoencoder"} == {"SAE", "DAE", "CAE", "VAE"}

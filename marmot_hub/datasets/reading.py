@@ -13,15 +13,16 @@ from marmot_hub.datasets.recording import load_dataset, read_episodes
 IMAGE_KEY = "observation.images.front"
 
 
-def _decode(path: Path, table, rows: np.ndarray) -> dict[str, np.ndarray]:
-    """The given rows of a dataset's table as arrays; images decoded from their stored PNGs
-    (much faster than LeRobotDataset's per-item torch conversion)."""
+def _decode(path: Path, table, shape: tuple[int, ...], rows: np.ndarray) -> dict[str, np.ndarray]:
+    """The given rows of a dataset's table as arrays; images of the dataset's shape decoded from
+    their stored PNGs (much faster than LeRobotDataset's per-item torch conversion)."""
     part = table.take(rows)
-    images = np.empty((len(rows), 120, 160, 3), np.uint8)
+    images = np.empty((len(rows), *shape), np.uint8)
     for i, cell in enumerate(part.column(IMAGE_KEY).to_pylist()):
         decoded = cv2.imdecode(np.frombuffer(cell["bytes"], np.uint8), cv2.IMREAD_COLOR)
         if decoded is None or decoded.shape != images.shape[1:]:
-            raise ValueError(f"{path}: frame {int(rows[i])} of {IMAGE_KEY} does not decode to a 120x160 RGB image")
+            raise ValueError(f"{path}: frame {int(rows[i])} of {IMAGE_KEY} does not decode to a "
+                             f"{shape[0]}x{shape[1]} RGB image")
         cv2.cvtColor(decoded, cv2.COLOR_BGR2RGB, dst=images[i])
 
     def column(name, dtype):
@@ -39,25 +40,26 @@ def _decode(path: Path, table, rows: np.ndarray) -> dict[str, np.ndarray]:
 
 
 def _table(path: Path):
-    """The pyarrow table under the LeRobotDataset's `datasets` wrapper."""
-    return load_dataset(path).hf_dataset.data.table
+    """The pyarrow table under the LeRobotDataset's `datasets` wrapper, and the camera image shape."""
+    dataset = load_dataset(path)
+    return dataset.hf_dataset.data.table, tuple(dataset.meta.features[IMAGE_KEY]["shape"])
 
 
 def read_frames(path: Path) -> dict[str, np.ndarray]:
-    """Every frame of a dataset folder: image uint8 (N,120,160,3), state, action, anomaly, oob,
+    """Every frame of a dataset folder: image uint8 (N,H,W,3), state, action, anomaly, oob,
     episode_index, frame_index, in recording order, read through LeRobotDataset."""
-    table = _table(path)
-    return _decode(path, table, np.arange(table.num_rows))
+    table, shape = _table(path)
+    return _decode(path, table, shape, np.arange(table.num_rows))
 
 
 def iter_episodes(path: Path):
     """(annotation, frames) of each episode of a dataset folder in turn, one episode decoded at a
     time (a dataset of any size streams in the memory of its longest episode)."""
-    table = _table(path)
+    table, shape = _table(path)
     episode_of_row = np.asarray(table.column("episode_index").to_pylist(), np.int64)
     for annotation in read_episodes(path):
         rows = np.flatnonzero(episode_of_row == annotation["episode_index"])
-        frames = _decode(path, table, rows)
+        frames = _decode(path, table, shape, rows)
         if len(rows) != annotation.get("num_frames", len(rows)) or (np.diff(frames["frame_index"]) != 1).any():
             raise ValueError(f"{path}: episode {annotation['episode_index']}: expected {annotation.get('num_frames')} "
                              f"consecutive frames, found {len(rows)}")

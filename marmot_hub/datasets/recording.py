@@ -21,30 +21,18 @@ import pandas as pd
 import datasets.utils
 import pyarrow.parquet as pq
 
-FPS = 10
-IMAGE_SHAPE = (120, 160, 3)
+from marmot_hub.datasets.annotation import EpisodeAnnotation
+
 ANNOTATIONS = "meta/marmot_episodes.json"
 _IMAGE_THREADS = 2  # PNG-encoding threads: 1.4x faster on 2 cores; more threads or processes add nothing
 _FIELDS = {"image": "observation.images.front", "state": "observation.state", "action": "action",
-           "anomaly": "anomaly", "oob": "oob"}
+           "anomaly": "anomaly", "oob": "oob"}  # frames key -> LeRobot feature
 
 
 def _lerobot():
     """Imported on first use: lerobot pulls in torch, which read_episodes does not need."""
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
     return LeRobotDataset
-
-
-def episode_features(state_names: list[str]) -> dict:
-    """The explicit LeRobot feature dict of a recording (SPEC §6)."""
-    return {
-        "observation.images.front": {"dtype": "image", "shape": IMAGE_SHAPE,
-                                     "names": ["height", "width", "channel"]},
-        "observation.state": {"dtype": "float32", "shape": (len(state_names),), "names": list(state_names)},
-        "action": {"dtype": "float32", "shape": (2,), "names": ["linear", "angular"]},
-        "anomaly": {"dtype": "bool", "shape": (1,), "names": None},
-        "oob": {"dtype": "bool", "shape": (1,), "names": None},
-    }
 
 
 def _is_dataset(root: Path) -> bool:
@@ -194,13 +182,14 @@ def _datasets_tamed(digest: str):
                 datasets.utils.enable_progress_bars()
 
 
-def _validate(frames: dict, n_state: int) -> int:
+def _validate(frames: dict, features: dict) -> int:
     """Number of frames; ValueError naming the first field that is missing or mis-shaped."""
     if set(frames) != set(_FIELDS):
         raise ValueError(f"frames: expected keys {sorted(_FIELDS)}, got {sorted(frames)}")
     n = len(frames["image"]) if isinstance(frames["image"], np.ndarray) and frames["image"].ndim else 0
-    for name, dtype, shape in (("image", np.uint8, IMAGE_SHAPE), ("state", np.float32, (n_state,)),
-                               ("action", np.float32, (2,)), ("anomaly", np.bool_, ()), ("oob", np.bool_, ())):
+    for name, dtype in (("image", np.uint8), ("state", np.float32), ("action", np.float32), ("anomaly", np.bool_),
+                        ("oob", np.bool_)):
+        shape = tuple(features[_FIELDS[name]]["shape"]) if dtype != np.bool_ else ()
         a = frames[name]
         if not isinstance(a, np.ndarray) or a.dtype != dtype or a.shape != (n, *shape) or n == 0:
             got = f"{a.dtype} {a.shape}" if isinstance(a, np.ndarray) else type(a).__name__
@@ -210,30 +199,33 @@ def _validate(frames: dict, n_state: int) -> int:
 
 
 class EpisodeWriter:
-    """Writes episodes to one dataset folder; context manager; safe to resume."""
+    """Writes episodes of a case study to one dataset folder; context manager; safe to resume."""
 
-    def __init__(self, root: Path, repo_id: str, state_names: list[str], *, resume: bool = False,
+    def __init__(self, root: Path, repo_id: str, case_study, state_names: list[str], *, resume: bool = False,
                  overwrite: bool = False):
-        """resume=True appends to the folder's dataset (creating it if missing); overwrite=True replaces it."""
+        """resume=True appends to the folder's dataset (creating it if missing); overwrite=True replaces it.
+        The features (camera shape, actions) and fps are the case study's (a CaseStudy)."""
         if resume and overwrite:
             raise ValueError("EpisodeWriter: resume and overwrite exclude each other")
         self.root, self.repo_id, self.state_names = Path(root), repo_id, list(state_names)
+        self.case_study, self.features = case_study.name, case_study.features(self.state_names)
         self._closed = False
         if self.root.exists() and not _is_dataset(self.root) and any(self.root.iterdir()):
             raise FileExistsError(f"{self.root}: exists and is not a dataset; refusing to write into it")
         if _is_dataset(self.root) and resume:
             self._doc = _read_doc(self.root)
-            if (self._doc["repo_id"], self._doc.get("state_names")) != (repo_id, self.state_names):
-                raise ValueError(f"{self.root / ANNOTATIONS}: recorded as {self._doc['repo_id']!r} with state "
-                                 f"{self._doc.get('state_names')}, not {repo_id!r} with {self.state_names}")
+            recorded = (self._doc["repo_id"], self._doc.get("case_study", self.case_study), self._doc.get("state_names"))
+            if recorded != (repo_id, self.case_study, self.state_names):
+                raise ValueError(f"{self.root / ANNOTATIONS}: recorded as {recorded[0]!r} ({recorded[1]}) with state "
+                                 f"{recorded[2]}, not {repo_id!r} ({self.case_study}) with {self.state_names}")
             _rollback(self.root, self._doc)
             return
         if _is_dataset(self.root) and not overwrite:
             raise FileExistsError(f"{self.root}: dataset exists; pass resume=True or overwrite=True")
         shutil.rmtree(self.root, ignore_errors=True)
-        _lerobot().create(repo_id, fps=FPS, features=episode_features(self.state_names), root=self.root,
+        _lerobot().create(repo_id, fps=case_study.fps, features=self.features, root=self.root,
                           use_videos=False, video_backend="pyav").finalize()
-        self._doc = {"repo_id": repo_id, "state_names": self.state_names, "episodes": [],
+        self._doc = {"repo_id": repo_id, "case_study": self.case_study, "state_names": self.state_names, "episodes": [],
                      "checkpoint": _checkpoint(self.root)}
         _commit(self.root, self._doc)
 
@@ -242,11 +234,13 @@ class EpisodeWriter:
         """Committed episodes, including those found in the folder on resume."""
         return len(self._doc["episodes"])
 
-    def add_episode(self, frames: dict[str, np.ndarray], annotation: dict, task: str) -> int:
+    def add_episode(self, frames: dict[str, np.ndarray], annotation: EpisodeAnnotation, task: str) -> int:
         """Write one episode, make it durable, then commit its annotation; returns its episode index."""
         if self._closed:
             raise RuntimeError(f"EpisodeWriter({self.root}) is closed")
-        n, entry = _validate(frames, len(self.state_names)), {**annotation, "episode_index": self.num_episodes}
+        if annotation.case_study != self.case_study:
+            raise ValueError(f"annotation: a {annotation.case_study} episode in a {self.case_study} dataset")
+        n, entry = _validate(frames, self.features), {**annotation.to_dict(), "episode_index": self.num_episodes}
         try:
             json.dumps(entry, default=_np_scalar)
         except (TypeError, ValueError) as e:

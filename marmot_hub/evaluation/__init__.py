@@ -9,7 +9,8 @@ from pathlib import Path
 import pandas as pd
 
 from marmot_hub.errors import MarmotError
-from marmot_hub.evaluation.protocol import ANOMALY_GROUPS, REACTION_FRAMES, compute_metrics, paper_auc
+from marmot_hub.case_studies import run_case_study
+from marmot_hub.evaluation.protocol import ANOMALY_GROUPS, compute_metrics, paper_auc
 from marmot_hub.evaluation.scoring import EPISODE_COLUMNS, episodes_table, score_run
 from marmot_hub.files import write_json_atomic
 
@@ -48,25 +49,26 @@ def evaluate_run(run: Path, monitors: list[str] = ()) -> dict:
     from marmot_hub.evaluation.report import render_report
 
     run = Path(run)
+    case = run_case_study(run)
     if monitors:
         score_run(run, list(monitors))
     episodes = _read_table(run / "episodes.parquet", EPISODE_COLUMNS)
     scores = _read_table(run / "scores.parquet", SCORE_COLUMNS)
     cost_file = run / "cost.json"
     cost = json.loads(cost_file.read_text()) if cost_file.is_file() else {}
-    ev = Evaluation(episodes, scores)
-    metrics = _finite(metrics_of(ev, cost))
+    ev = Evaluation(episodes, scores, case.reaction_frames)
+    metrics = _finite(metrics_of(ev, case, cost))
     write_json_atomic(run / "metrics.json", metrics)
     plots_dir = run / "plots"
     plots_dir.mkdir(exist_ok=True)
     plots = [*reaction_curves(pd.DataFrame(metrics["reaction"]), ev.circuits, plots_dir), nominal_distributions(ev, plots_dir),
              *roc_pr_curves(ev, plots_dir)]
     if metrics["cost"]:
-        plots.append(cost_bars(metrics["cost"], plots_dir))
+        plots.append(cost_bars(metrics["cost"], case.fps, plots_dir))
     tmp = run / ".report.md.tmp"
-    tmp.write_text(render_report(metrics, plots, run))
+    tmp.write_text(render_report(metrics, plots, run, case))
     tmp.replace(run / "report.md")
     return metrics
 
 
-__all__ = ["ANOMALY_GROUPS", "REACTION_FRAMES", "compute_metrics", "episodes_table", "evaluate_run", "paper_auc", "score_run"]
+__all__ = ["ANOMALY_GROUPS", "compute_metrics", "episodes_table", "evaluate_run", "paper_auc", "score_run"]

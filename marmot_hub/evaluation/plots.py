@@ -95,12 +95,13 @@ def roc_pr_curves(ev: Evaluation, out: Path) -> list[Path]:
     return paths
 
 
-def cost_bars(cost: list[dict], out: Path, budget_ms: float = 100.0) -> Path:
-    """Online ms per frame of each monitor, with the rover's 10 FPS budget (RQ3)."""
+def cost_bars(cost: list[dict], fps: int, out: Path) -> Path:
+    """Online ms per frame of each monitor, with the budget of one frame period (RQ3)."""
+    budget_ms = 1000 / fps
     fig, ax = plt.subplots(figsize=(8, 4))
     names = [c["monitor"] for c in cost]
     ax.bar(names, [c["ms_per_frame"] for c in cost], color="tab:blue", label="this machine (CPU)")
-    ax.axhline(budget_ms, color="tab:red", ls="--", label="10 FPS budget (100 ms)")
+    ax.axhline(budget_ms, color="tab:red", ls="--", label=f"{fps} FPS budget ({budget_ms:g} ms)")
     ax.set(title="Online cost per frame (RQ3)", xlabel="monitor", ylabel="ms per frame", yscale="log")
     ax.tick_params(axis="x", rotation=45)
     ax.legend()

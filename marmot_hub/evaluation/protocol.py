@@ -13,7 +13,6 @@ import pandas as pd
 from marmot_hub.errors import MarmotError
 
 ANOMALY_GROUPS = ("external_filter", "external_environmental", "internal")
-REACTION_FRAMES = tuple(range(0, 101, 10))
 THRESHOLD_MARGIN = 1.1
 AUC_THRESHOLDS = 500
 
@@ -92,8 +91,10 @@ def exact_auc(positives: list[float], negatives: list[float]) -> tuple[float | N
 class Evaluation:
     """Alarms and metrics of every monitor of a scored run."""
 
-    def __init__(self, episodes: pd.DataFrame, scores: pd.DataFrame, margin: float = THRESHOLD_MARGIN):
-        self.episodes, self.margin = episodes.reset_index(drop=True), margin
+    def __init__(self, episodes: pd.DataFrame, scores: pd.DataFrame, reaction_frames: tuple[int, ...],
+                 margin: float = THRESHOLD_MARGIN):
+        """reaction_frames: the RQ4 steps (the case study's reaction window in frames)."""
+        self.episodes, self.margin, self.reaction_frames = episodes.reset_index(drop=True), margin, reaction_frames
         self.filtered = {}  # (monitor, dataset, episode_index) -> filtered scores in frame order
         for (monitor, dataset, index), rows in scores.sort_values("frame_index").groupby(["monitor", "dataset", "episode_index"]):
             self.filtered[monitor, dataset, int(index)] = rows["score_filtered"].to_numpy(np.float64)
@@ -158,7 +159,7 @@ class Evaluation:
                 negatives = self.maxima(monitor, self.select(circuit, "nominal"))
                 for group in ANOMALY_GROUPS:
                     mis = self.select(circuit, group, True)
-                    for r in REACTION_FRAMES:
+                    for r in self.reaction_frames:
                         rows.append({"monitor": monitor, "circuit": circuit, "group": group, "reaction_frames": r,
                                      "auc_prc": paper_auc(self.maxima(monitor, mis, r), negatives)[1]})
         return rows
@@ -184,16 +185,16 @@ def episode_counts(episodes: pd.DataFrame) -> list[dict]:
     return [{k: (v.item() if hasattr(v, "item") else v) for k, v in row.items()} for row in counts.to_dict("records")]
 
 
-def compute_metrics(episodes: pd.DataFrame, scores: pd.DataFrame, cost: dict | None = None,
+def compute_metrics(episodes: pd.DataFrame, scores: pd.DataFrame, case, cost: dict | None = None,
                     margin: float = THRESHOLD_MARGIN) -> dict:
-    """metrics.json (SPEC §8) from the two result tables (and the measured cost)."""
-    return metrics_of(Evaluation(episodes, scores, margin), cost)
+    """metrics.json (SPEC §8) of a case study's run from the two result tables (and the measured cost)."""
+    return metrics_of(Evaluation(episodes, scores, case.reaction_frames, margin), case, cost)
 
 
-def metrics_of(ev: Evaluation, cost: dict | None = None) -> dict:
+def metrics_of(ev: Evaluation, case, cost: dict | None = None) -> dict:
     """metrics.json of an evaluation already built (the report's plots use the same one)."""
     episodes, margin, cost = ev.episodes, ev.margin, cost or {}
-    return {"protocol": "per_recording", "threshold_margin": margin, "thresholds": ev.thresholds,
+    return {"protocol": case.protocol, "case_study": case.name, "threshold_margin": margin, "thresholds": ev.thresholds,
             "results": ev.results(), "reaction": ev.reaction(),
             "cost": [{"monitor": m, **cost[m]} for m in ev.monitors if m in cost],
             "episodes": episode_counts(episodes)}

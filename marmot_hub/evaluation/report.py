@@ -8,7 +8,7 @@ from pathlib import Path
 import pandas as pd
 
 from marmot_hub.evaluation.plots import GROUP_TITLES
-from marmot_hub.evaluation.protocol import ANOMALY_GROUPS, REACTION_FRAMES
+from marmot_hub.evaluation.protocol import ANOMALY_GROUPS
 
 GROUP_SHORT = {"external_filter": "Ext. filter", "external_environmental": "Ext. environmental", "internal": "Internal"}
 
@@ -43,13 +43,13 @@ def _count(counts: pd.DataFrame, circuit, group, misbehaved) -> int:
     return int(c["episodes"].sum())
 
 
-def render_report(metrics: dict, plots: list[Path], run: Path) -> str:
+def render_report(metrics: dict, plots: list[Path], run: Path, case) -> str:
     results, counts = pd.DataFrame(metrics["results"]), pd.DataFrame(metrics["episodes"])
     reaction = pd.DataFrame(metrics["reaction"])
     monitors = list(metrics["thresholds"])
     circuits = sorted(results["circuit"].unique())
     out = [f"# MarMot benchmark report: `{Path(run).name}`", "",
-           "Per-recording protocol of the paper's LeoRover case (SPEC §10): one threshold per monitor, "
+           f"Case study `{case.name}`: {case.title}. Protocol `{metrics['protocol']}` (SPEC §10): one threshold per monitor, "
            f"{metrics['threshold_margin']} x the largest AR-filtered score of the threshold recordings; "
            "an alarm when a filtered score exceeds it. Best values in bold. `–`: undefined (no recording in the cell).", ""]
 
@@ -98,13 +98,13 @@ def render_report(metrics: dict, plots: list[Path], run: Path) -> str:
 
     for circuit in circuits:
         out += [f"## Reaction (RQ4): {circuit}", "", "AUC-PRC when the alarm must come the given number of frames before the "
-                "first OOB frame (10 frames = 1 s).", ""]
+                f"first OOB frame ({case.fps} frames = 1 s).", ""]
         for g in ANOMALY_GROUPS:
-            header = ["monitor"] + [str(r) for r in REACTION_FRAMES]
+            header = ["monitor"] + [str(r) for r in case.reaction_frames]
             rows = []
             for m in monitors:
                 r = reaction[(reaction["monitor"] == m) & (reaction["circuit"] == circuit) & (reaction["group"] == g)]
-                rows.append([m] + [r.loc[r["reaction_frames"] == f, "auc_prc"].iloc[0] if len(r) else None for f in REACTION_FRAMES])
+                rows.append([m] + [r.loc[r["reaction_frames"] == f, "auc_prc"].iloc[0] if len(r) else None for f in case.reaction_frames])
             out += [f"**{GROUP_TITLES[g]}** ({_count(counts, circuit, g, True)} misbehaving)", "",
                     _table(header, rows, {k: "max" for k in range(1, len(header))}), ""]
 
@@ -126,7 +126,8 @@ def render_report(metrics: dict, plots: list[Path], run: Path) -> str:
 
     if metrics["cost"]:
         out += ["## Cost (RQ3)", "", "Online, one frame at a time on this machine's CPU, the source inference included. "
-                "The rover's budget is 100 ms per frame (10 FPS); the paper measured ~90 ms for an MR monitor on the rover.", ""]
+                f"The budget is one frame period, {1000 / case.fps:g} ms at {case.fps} FPS; on the LeoRover the paper "
+                "measured ~90 ms for an MR monitor.", ""]
         rows = [[c["monitor"], _fmt(c["ms_per_frame"], 3), _fmt(c["cpu_percent"], 0), _fmt(c["rss_mb"], 0)] for c in metrics["cost"]]
         out += [_table(["monitor", "ms per frame", "CPU %", "RSS MB"], rows), ""]
 

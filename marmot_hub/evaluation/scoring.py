@@ -19,7 +19,7 @@ from tqdm import tqdm
 from marmot_hub.datasets import iter_episodes, read_episodes
 from marmot_hub.errors import MarmotError
 from marmot_hub.files import write_json_atomic, write_parquet_atomic
-from marmot_hub.monitors import MONITOR_NAMES, RELATIONS, MetamorphicMonitor, MonitorContext, ar_filter, build_monitor, checked_scores, get_mr
+from marmot_hub.monitors import MONITOR_NAMES, RELATIONS, MetamorphicSuite, MonitorContext, ar_filter, build_monitor, checked_scores, get_mr
 from marmot_hub.monitors.cost import online_cost
 
 EPISODE_COLUMNS = ["dataset", "episode_index", "circuit", "group", "anomaly", "severity", "onset_frame", "oob_frame",
@@ -61,15 +61,12 @@ class DriverMonitors:
 
     def __init__(self, specs: list[str], context: MonitorContext):
         mrs = [s for s in specs if s in RELATIONS]
-        self.suite = MetamorphicMonitor(context.load(context.driver), [get_mr(n) for n in mrs]) if mrs else None
+        self.suite = MetamorphicSuite(context.load(context.driver), [get_mr(n) for n in mrs]) if mrs else None
         self.others = [build_monitor(s, context) for s in specs if s not in RELATIONS]
 
     def score(self, frames: np.ndarray, actions: np.ndarray, seed: int, episode: str) -> dict[str, np.ndarray]:
         """Raw scores of one episode by monitor name, checked (NaN or a wrong length is an error)."""
-        out = {}
-        if self.suite is not None:
-            columns = self.suite.score(frames, actions, seed).reshape(len(frames), -1)
-            out = {r.name: columns[:, i] for i, r in enumerate(self.suite.relations)}
+        out = self.suite.score(frames, actions, seed) if self.suite is not None else {}
         for monitor in self.others:
             try:
                 out[monitor.name] = monitor.score(frames, actions, seed)
@@ -85,7 +82,7 @@ def score_dataset(root: Path, specs: list[str], models: Path, cache: dict) -> pd
     parts = []
     for annotation, frames in tqdm(iter_episodes(root), total=len(read_episodes(root)), desc=f"score {root.name}",
                                    unit="episode", leave=False):
-        driver = annotation.get("driver", "leorover-dnn")
+        driver = annotation.get("driver")  # None: the run's original driving model
         if driver not in cache:
             cache.clear()  # one driver's monitors in memory at a time (datasets are grouped by driver)
             cache[driver] = DriverMonitors(specs, MonitorContext(models, driver))
@@ -125,7 +122,10 @@ def score_run(run: Path, specs: list[str] = list(MONITOR_NAMES)) -> pd.DataFrame
         scored.append(pd.read_parquet(part))
     new = pd.concat(scored, ignore_index=True)
     cache.clear()
-    first = next(iter_episodes(next(r for r in roots if r.name.startswith(("threshold", "nominal")))))[1]["image"]
+    nominal = episodes.loc[episodes["group"].isin(["threshold", "nominal"]), "dataset"]
+    if nominal.empty:
+        raise MarmotError(f"{run / 'datasets'}: no threshold or nominal recording to measure the monitors' cost on")
+    first = next(iter_episodes(run / "datasets" / nominal.iloc[0]))[1]["image"]
     cost_file = run / "cost.json"
     cost = json.loads(cost_file.read_text()) if cost_file.is_file() else {}
     cost.update(measure_cost(specs, run, first))

@@ -18,12 +18,15 @@ RESULT_METRICS = ("tpr", "fpr", "precision", "f1", "auc_roc", "auc_prc")
 def dataset_description(root: Path) -> str:
     """What a recording holds and how it was made: groups, circuits, anomalies, outcomes, seeds."""
     episodes = read_episodes(root)
+    info = json.loads((Path(root) / "meta" / "info.json").read_text())
+    height, width = info["features"]["observation.images.front"]["shape"][:2]
+    actions = ", ".join(info["features"]["action"]["names"])
     count = lambda key: ", ".join(f"`{k}` {n}" for k, n in sorted(Counter(str(e.get(key)) for e in episodes).items()))  # noqa: E731
     drivers = sorted({e.get("driver", "?") for e in episodes})
     return "\n".join([
-        f"A MarMot benchmark recording: {len(episodes)} closed-loop driving episodes of the LeoRover lane-keeping "
-        "simulator at 10 FPS, frames as lossless PNG (`observation.images.front`, 120x160 RGB), the driver's command "
-        "(`action`: linear, angular), the ground-truth track state, and per-frame `anomaly` / `oob` flags.", "",
+        f"A MarMot benchmark recording: {len(episodes)} closed-loop driving episodes (case study {count('case_study')}) "
+        f"at {info['fps']} FPS, frames as lossless PNG (`observation.images.front`, {height}x{width} RGB), the driver's "
+        f"command (`action`: {actions}), the ground-truth track state, and per-frame `anomaly` / `oob` flags.", "",
         f"- Groups: {count('group')}", f"- Circuits: {count('circuit')}", f"- Anomalies: {count('anomaly')}",
         f"- Misbehaved (left the road, from the closed loop): {count('misbehaved')}",
         f"- Drivers: {', '.join(f'`{d}`' for d in drivers)}",

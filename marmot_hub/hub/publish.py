@@ -21,6 +21,7 @@ from marmot_hub.errors import MarmotError
 from marmot_hub.files import write_json_atomic
 from marmot_hub.hub.cards import TAGS, dataset_card, dataset_description, driving_results, model_card, mutant_results, results_readme
 from marmot_hub.hub.local import REPO_TYPES, LocalHub
+from marmot_hub.models.index import ModelIndex
 
 PULL_RECORD = ".marmot_pull.json"
 MODEL_ENTRY = "marmot_index.json"  # a model's entry of RUN/models/index.json, so pulled models rebuild it
@@ -102,10 +103,10 @@ def publish_run(run: Path, to: str, namespace: str | None = None) -> list[dict]:
     kind, where = parse_target(to)
     namespace = namespace or (where if kind == "hf" and where else "marmot")
     hub = backend(kind, where)
-    index_file, metrics_file = run / "models" / "index.json", run / "metrics.json"
+    models, metrics_file = ModelIndex(run / "models"), run / "metrics.json"
     if not (run / "datasets").is_dir():
         raise MarmotError(f"{run / 'datasets'}: no datasets to publish (not a run folder?)")
-    index = json.loads(index_file.read_text()) if index_file.is_file() else []
+    index = models.entries if models.exists() else []
     metrics = json.loads(metrics_file.read_text()) if metrics_file.is_file() else None
     episodes = pd.read_parquet(run / "episodes.parquet") if (run / "episodes.parquet").is_file() else None
     published = []
@@ -169,11 +170,5 @@ def pull(repo_id: str, source: str, out: Path, revision: str | None = None, repo
         out.rmdir()
     os.replace(tmp, out)
     if repo_type == "model" and (out / MODEL_ENTRY).is_file() and out.parent.name == "models":
-        _add_to_index(out.parent, json.loads((out / MODEL_ENTRY).read_text()))
+        ModelIndex(out.parent).add(json.loads((out / MODEL_ENTRY).read_text()))
     return record
-
-
-def _add_to_index(models: Path, entry: dict) -> None:
-    file = models / "index.json"
-    index = [e for e in (json.loads(file.read_text()) if file.is_file() else []) if e["name"] != entry["name"]]
-    write_json_atomic(file, [*index, entry])

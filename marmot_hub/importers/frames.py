@@ -8,32 +8,33 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from marmot_hub.datasets import IMAGE_SHAPE, EpisodeWriter
+from marmot_hub.datasets import EpisodeWriter
 from marmot_hub.errors import MarmotError
 
 IMPORT_TASK = "Follow the lane (imported recording)."
 
 
-def read_frame(path: Path, where: str) -> np.ndarray:
-    """An image file as uint8 RGB 120x160 (resized with area averaging if the camera's differs)."""
+def read_frame(path: Path, where: str, shape: tuple[int, ...]) -> np.ndarray:
+    """An image file as uint8 RGB of the case study's camera shape (resized with area averaging
+    if the recording camera's differs)."""
     image = cv2.imread(str(path), cv2.IMREAD_COLOR)
     if image is None:
         raise MarmotError(f"{where}: image {path} is missing or does not decode")
-    if image.shape[:2] != IMAGE_SHAPE[:2]:
-        image = cv2.resize(image, (IMAGE_SHAPE[1], IMAGE_SHAPE[0]), interpolation=cv2.INTER_AREA)
+    if image.shape[:2] != tuple(shape[:2]):
+        image = cv2.resize(image, (shape[1], shape[0]), interpolation=cv2.INTER_AREA)
     return cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
 
 
-def write_dataset(root: Path, state_names: list[str], episodes) -> Path:
-    """(frames, annotation) pairs, read one at a time from an iterable, as one dataset at root:
-    built in a temporary folder, renamed when complete, removed if anything fails."""
+def write_dataset(root: Path, case, state_names: list[str], episodes) -> Path:
+    """(frames, EpisodeAnnotation) pairs of a case study, read one at a time from an iterable, as
+    one dataset at root: built in a temporary folder, renamed when complete, removed if anything fails."""
     root = Path(root)
     if root.exists():
         raise MarmotError(f"{root}: exists; import into a new folder")
     tmp = root.with_name(f".{root.name}.import-tmp")
     shutil.rmtree(tmp, ignore_errors=True)
     try:
-        with EpisodeWriter(tmp, f"marmot/{root.name}", state_names) as writer:
+        with EpisodeWriter(tmp, f"marmot/{root.name}", case, state_names) as writer:
             for frames, annotation in episodes:
                 writer.add_episode(frames, annotation, IMPORT_TASK)
         tmp.rename(root)

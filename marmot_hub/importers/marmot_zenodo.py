@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from marmot_hub.datasets import EpisodeAnnotation
 from marmot_hub.errors import MarmotError
 from marmot_hub.importers.frames import flags, read_frame, write_dataset
 from marmot_hub.sim.corruptions import CORRUPTIONS
@@ -93,23 +94,23 @@ def parse_recording(folder: Path) -> tuple[list[int], list[Path], list[tuple[flo
     return order, [images[n] for n in order], [labels[images[n].name] for n in order], first
 
 
-def read_recording(folder: Path) -> tuple[dict, dict]:
+def read_recording(folder: Path, case, circuit: str) -> tuple[dict, EpisodeAnnotation]:
     """(frames, annotation) of one recording folder."""
     order, paths, labels, first = parse_recording(folder)
     frames = {
-        "image": np.stack([read_frame(path, str(folder)) for path in paths]),
+        "image": np.stack([read_frame(path, str(folder), case.image_shape) for path in paths]),
         "state": np.asarray(order, np.float32)[:, None],
         "action": np.asarray(labels, np.float32),
         "anomaly": flags(len(order), first.get("anomaly")),
         "oob": flags(len(order), first.get("oob")),
     }
     group, anomaly = recording_group(folder.name)
-    return frames, {"group": group, "anomaly": anomaly, "severity": None, "onset_frame": first.get("anomaly"),
-                    "oob_frame": first.get("oob"), "misbehaved": "oob" in first, "num_frames": len(order),
-                    "driver": "leorover (recorded)", "seed": None, "source": folder.name}
+    return frames, EpisodeAnnotation(case.name, group, circuit, len(order), f"{case.name} (recorded)", None,
+                                     anomaly=anomaly, onset_frame=first.get("anomaly"), oob_frame=first.get("oob"),
+                                     source=folder.name)
 
 
-def import_marmot_zenodo(src: Path, out: Path) -> list[Path]:
+def import_marmot_zenodo(src: Path, out: Path, case) -> list[Path]:
     """Every recording folder below src into out/<group>-<circuit>/; returns the datasets."""
     src = Path(src)
     folders = sorted(p.parent for p in src.rglob("labels.txt"))
@@ -123,7 +124,6 @@ def import_marmot_zenodo(src: Path, out: Path) -> list[Path]:
 
     def episodes(members):
         for folder, circuit in tqdm(members, desc="import marmot-zenodo", unit="recording"):
-            frames, annotation = read_recording(folder)
-            yield frames, {**annotation, "circuit": circuit}
+            yield read_recording(folder, case, circuit)
 
-    return [write_dataset(Path(out) / name, STATE_NAMES, episodes(members)) for name, members in sorted(by_dataset.items())]
+    return [write_dataset(Path(out) / name, case, STATE_NAMES, episodes(members)) for name, members in sorted(by_dataset.items())]

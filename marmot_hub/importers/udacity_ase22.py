@@ -17,6 +17,7 @@ from pathlib import Path, PureWindowsPath
 import numpy as np
 from tqdm import tqdm
 
+from marmot_hub.datasets import EpisodeAnnotation
 from marmot_hub.errors import MarmotError
 from marmot_hub.importers.frames import read_frame, write_dataset
 
@@ -47,12 +48,12 @@ def _rows(log: Path) -> list[dict]:
     return rows
 
 
-def _episode(src: Path, log: Path, rows: list[dict]) -> tuple[dict, dict]:
+def _episode(src: Path, log: Path, rows: list[dict], case) -> tuple[dict, EpisodeAnnotation]:
     rows = sorted(rows, key=lambda r: r["frame"])
     images = []
     for r in rows:
         name = PureWindowsPath(r["center"]).name if "\\" in r["center"] else Path(r["center"]).name
-        images.append(read_frame(src / "IMG" / name, f"{log}:{r['line']}"))
+        images.append(read_frame(src / "IMG" / name, f"{log}:{r['line']}", case.image_shape))
     crashed = np.array([r["crashed"] for r in rows], bool)
     changes = np.flatnonzero(np.diff(crashed.astype(int), prepend=0))
     oob = [int(i) for i in changes if crashed[i]]
@@ -63,14 +64,13 @@ def _episode(src: Path, log: Path, rows: list[dict]) -> tuple[dict, dict]:
               "state": np.asarray([[r[k] for k in STATE_NAMES] for r in rows], np.float32),
               "action": np.asarray([[r["throttle"], r["steering_angle"]] for r in rows], np.float32),
               "anomaly": np.full(len(rows), not nominal), "oob": crashed}
-    return frames, {"group": "nominal" if nominal else "external_environmental", "circuit": sim,
-                    "anomaly": None if nominal else sim, "severity": None, "onset_frame": None if nominal else 0,
-                    "oob_frame": oob[0] if oob else None, "misbehaved": bool(oob), "oob_frames": oob,
-                    "recovery_frames": recovery, "num_frames": len(rows), "driver": rows[0]["model"],
-                    "lap": rows[0]["lap"], "seed": None, "source": log.name}
+    return frames, EpisodeAnnotation(case.name, "nominal" if nominal else "external_environmental", sim, len(rows),
+                                     rows[0]["model"], None, anomaly=None if nominal else sim,
+                                     onset_frame=None if nominal else 0, oob_frame=oob[0] if oob else None,
+                                     oob_frames=oob, recovery_frames=recovery, lap=rows[0]["lap"], source=log.name)
 
 
-def import_udacity_ase22(src: Path, out: Path) -> list[Path]:
+def import_udacity_ase22(src: Path, out: Path, case) -> list[Path]:
     """SRC/driving_log.csv and SRC/IMG/ into out/udacity-<SRC name>/, one episode per lap."""
     src = Path(src)
     log = src / "driving_log.csv"
@@ -78,5 +78,5 @@ def import_udacity_ase22(src: Path, out: Path) -> list[Path]:
     laps = {}
     for r in rows:
         laps.setdefault(r["lap"], []).append(r)
-    episodes = (_episode(src, log, laps[lap]) for lap in tqdm(sorted(laps), desc="import udacity-ase22", unit="lap"))
-    return [write_dataset(Path(out) / f"udacity-{src.name}", STATE_NAMES, episodes)]
+    episodes = (_episode(src, log, laps[lap], case) for lap in tqdm(sorted(laps), desc="import udacity-ase22", unit="lap"))
+    return [write_dataset(Path(out) / f"udacity-{src.name}", case, STATE_NAMES, episodes)]

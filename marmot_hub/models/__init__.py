@@ -1,10 +1,12 @@
-"""The model zoo: LeoRover driving networks and SelfOracle autoencoders (SPEC §11-§12)."""
+"""The model zoo: driving networks and SelfOracle autoencoders (SPEC §11-§12), one folder per
+family (configuration + modeling), classes found from their config's `architecture`."""
 
-from marmot_hub.models.hub import ARCHITECTURES, MarmotModel, load_model
+from marmot_hub.models.hub import ARCHITECTURES, MarmotModel, build_model, load_model, model_class
+from marmot_hub.models.index import ModelIndex
 from marmot_hub.models.leorover.configuration_leorover import LeoRoverConfig
 from marmot_hub.models.leorover.modeling_leorover import LeoRoverNet
 from marmot_hub.models.selforacle.configuration_selforacle import SelfOracleConfig
-from marmot_hub.models.selforacle.modeling_selforacle import SelfOracleAutoencoder
+from marmot_hub.models.selforacle.modeling_selforacle import AUTOENCODERS, SelfOracleAutoencoder
 
-__all__ = ["ARCHITECTURES", "LeoRoverConfig", "LeoRoverNet", "MarmotModel", "SelfOracleAutoencoder",
-           "SelfOracleConfig", "load_model"]
+__all__ = ["ARCHITECTURES", "AUTOENCODERS", "LeoRoverConfig", "LeoRoverNet", "MarmotModel", "ModelIndex",
+           "SelfOracleAutoencoder", "SelfOracleConfig", "build_model", "load_model", "model_class"]

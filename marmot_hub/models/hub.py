@@ -37,19 +37,49 @@ def in_batches(fn, frames: np.ndarray, size: int = INFERENCE_BATCH) -> np.ndarra
     return np.concatenate([fn(frames[i:i + size]) for i in range(0, len(frames), size)])
 
 
+def check_frames(frames: np.ndarray, shape: tuple[int, int, int]) -> np.ndarray:
+    """uint8 RGB frames (N, *shape), or a clear ValueError."""
+    frames = np.asarray(frames)
+    if frames.dtype != np.uint8 or frames.ndim != 4 or frames.shape[1:] != tuple(shape):
+        raise ValueError(f"frames: expected uint8 array of shape (N, {', '.join(map(str, shape))}), got {frames.dtype} {frames.shape}")
+    return frames
+
+
 PICKLES = ("pytorch_model.bin", "model.pt", "model.pth", "model.pkl", "model.ckpt")
-ARCHITECTURES: dict[str, type] = {}
+ARCHITECTURES: dict[str, type] = {}  # config.architecture -> modeling class, filled by the subclasses
 
 
 class MarmotModel(torch.nn.Module, PyTorchModelHubMixin, library_name="marmot_hub", tags=["marmot", "runtime-monitoring"]):
-    """A torch module saved and loaded the Hugging Face way (config.json + model.safetensors)."""
+    """A torch module saved and loaded the Hugging Face way (config.json + model.safetensors).
 
-    architecture: str = ""
+    A subclass names its dataclass `config_class`; the architecture name is that config's
+    `architecture` field, written once there (as lerobot's policy factory finds a policy class
+    from its config). `drives`: whether it maps frames to driving commands; `action_names` and
+    `steering` say what its outputs are."""
+
+    config_class: type | None = None
+    preprocess_fields: tuple[str, ...] = ()  # the config fields `preprocess` depends on
+    drives: bool = False
+    action_names: tuple[str, ...] = ()
+    steering: str | None = None
 
     def __init_subclass__(cls, **kwargs):
         super().__init_subclass__(**kwargs)
-        if cls.architecture:
-            ARCHITECTURES[cls.architecture] = cls
+        if cls.config_class is not None:
+            ARCHITECTURES[cls.config_class.architecture] = cls
+
+    @property
+    def architecture(self) -> str:
+        return self.config.architecture
+
+    @property
+    def steering_index(self) -> int:
+        """Column of the steering command in `predict`'s output."""
+        return self.action_names.index(self.steering)
+
+    def training_loss(self, inputs: torch.Tensor, targets: torch.Tensor | None) -> torch.Tensor:
+        """The recipe's loss on a batch of preprocessed inputs (and their labels, for driving models)."""
+        raise NotImplementedError(f"{type(self).__name__} has no training loss")
 
     @classmethod
     def _from_pretrained(cls, *, model_id: str, map_location: str = "cpu", strict: bool = True, **kwargs):
@@ -63,6 +93,18 @@ class MarmotModel(torch.nn.Module, PyTorchModelHubMixin, library_name="marmot_hu
         except (SafetensorError, RuntimeError, OSError) as exc:
             raise MarmotError(f"{file}: not loadable safetensors weights for {cls.architecture} ({' '.join(str(exc).split())[:200]})") from None
         return model.eval()
+
+
+def model_class(architecture: str, where: object = "model config") -> type[MarmotModel]:
+    """The modeling class of an architecture name, or an error naming the known ones."""
+    if architecture not in ARCHITECTURES:
+        raise MarmotError(f"{where}: {unknown('architecture', architecture, sorted(ARCHITECTURES))}")
+    return ARCHITECTURES[architecture]
+
+
+def build_model(config) -> MarmotModel:
+    """A freshly initialised model of a config (its class found from config.architecture)."""
+    return model_class(config.architecture)(config)
 
 
 def load_model(path) -> MarmotModel:
@@ -83,9 +125,7 @@ def load_model(path) -> MarmotModel:
         raise MarmotError(f"{config_file}: missing model config") from None
     except (ValueError, KeyError, TypeError):
         raise MarmotError(f"{config_file}: corrupt model config (expected JSON with an 'architecture' field)") from None
-    if architecture not in ARCHITECTURES:
-        raise MarmotError(f"{config_file}: {unknown('architecture', architecture, sorted(ARCHITECTURES))}")
     try:
-        return ARCHITECTURES[architecture].from_pretrained(folder)
+        return model_class(architecture, where=config_file).from_pretrained(folder)
     except TypeError as exc:
         raise MarmotError(f"{config_file}: config does not fit {architecture} ({exc})") from None

@@ -8,17 +8,16 @@ the episode seed given to `start_episode`, so online and offline scores of an ep
 from __future__ import annotations
 
 import importlib
-import json
 import os
 import sys
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
-from functools import cached_property
 from pathlib import Path
 
 import numpy as np
 
 from marmot_hub.errors import MarmotError
+from marmot_hub.models.index import ModelIndex
 
 
 class Monitor(ABC):
@@ -34,8 +33,9 @@ class Monitor(ABC):
 
     @abstractmethod
     def score_batch(self, frames: np.ndarray, outputs: np.ndarray | None = None) -> np.ndarray:
-        """Raw scores (N,) of consecutive frames of the current episode (uint8 (N,120,160,3)).
-        `outputs` are the driving model's (linear, angular) for these frames, if already known."""
+        """Raw scores (N,) of consecutive frames of the current episode (uint8 RGB (N, H, W, 3), the
+        case study's camera frames). `outputs` are the driving model's actions for these frames, if
+        already known (recorded)."""
 
     def score(self, frames: np.ndarray, outputs: np.ndarray | None = None, seed: int = 0, batch_size: int = 64) -> np.ndarray:
         """Offline: raw scores (N,) of a whole episode, in batches."""
@@ -52,29 +52,21 @@ class Monitor(ABC):
 @dataclass
 class MonitorContext:
     """Where a monitor finds its models: the run's model folder and the driving model it watches
-    (`leorover-dnn` or a mutant); companions (ensemble members, MC-dropout model) come from index.json."""
+    (None: the run's original driving model; or a mutant); companions (ensemble members,
+    MC-dropout model, autoencoders) come from the model index."""
 
     models: Path
-    driver: str = "leorover-dnn"
+    driver: str | None = None
 
-    @cached_property
-    def index(self) -> list[dict]:
-        file = Path(self.models) / "index.json"
-        try:
-            return json.loads(file.read_text())
-        except FileNotFoundError:
-            raise MarmotError(f"{file}: no model index (run `marmot train` first)") from None
-
-    def entry(self, name: str) -> dict:
-        for e in self.index:
-            if e["name"] == name:
-                return e
-        raise MarmotError(f"{Path(self.models) / 'index.json'}: no model named {name!r}")
+    def __post_init__(self):
+        self.index = ModelIndex(self.models)
+        if self.driver is None:
+            self.driver = self.index.driving_model
 
     @property
     def group(self) -> str:
         """The driver's family: itself for the original model, its configuration for a mutant."""
-        entry = self.entry(self.driver)
+        entry = self.index.entry(self.driver)
         return entry["belongs_to"] if entry["role"] == "mutant" else self.driver
 
     def load(self, name: str):
@@ -82,10 +74,9 @@ class MonitorContext:
 
         return load_model(Path(self.models) / name)
 
-    def names(self, role: str) -> list[str]:
-        """Companion models of the driver's family with that role."""
-        family = self.group
-        return [e["name"] for e in self.index if e["role"] == role and e["belongs_to"] == family]
+    def names(self, role: str, **fields) -> list[str]:
+        """Models with that role (and field values) serving the driver's family."""
+        return self.index.names(role, self.group, **fields)
 
 
 BUILT_IN: dict[str, callable] = {}

@@ -14,5 +14,5 @@ class Ensemble(Monitor):
         self.members = list(members)
 
     def score_batch(self, frames, outputs=None):
-        steering = np.stack([m.predict(frames)[:, 1] for m in self.members])
+        steering = np.stack([m.predict(frames)[:, m.steering_index] for m in self.members])
         return steering.std(axis=0)

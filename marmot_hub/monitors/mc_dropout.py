@@ -52,7 +52,7 @@ class MCDropout(Monitor):
         self._active = True
         try:
             with torch.autocast("cpu", torch.bfloat16, enabled=bf16_supported()):
-                steering = self.model(masks.repeat(self.passes, 1, 1, 1))[:, 1].reshape(self.passes, len(frames))
+                steering = self.model(masks.repeat(self.passes, 1, 1, 1))[:, self.model.steering_index].reshape(self.passes, len(frames))
         finally:
             self._active = False
         return steering.float().std(dim=0, unbiased=False).numpy().astype(np.float64)

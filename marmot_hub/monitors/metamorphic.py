@@ -8,32 +8,47 @@ from marmot_hub.monitors.base import Monitor
 from marmot_hub.monitors.relations import MetamorphicRelation
 
 
-class MetamorphicMonitor(Monitor):
-    """Score u = |OR(steering of source) - steering of follow-up| for each relation (SPEC §9).
-
-    The source frame and every relation's follow-up go through the model in one batched forward
-    pass. Each relation draws from its own per-episode random stream (keyed by its name), so
-    neither batching nor the other relations change the noise a frame gets.
-    """
+class MetamorphicSuite:
+    """Scores u = |OR(steering of source) - steering of follow-up| of several relations (SPEC §9)
+    with one batched forward pass: the source frames (unless their outputs are given) and every
+    relation's follow-ups. Each relation draws from its own per-episode random stream (keyed by
+    its name), so neither batching nor the other relations change the noise a frame gets."""
 
     def __init__(self, model, relations: list[MetamorphicRelation]):
         self.model, self.relations = model, list(relations)
-        self.name = "+".join(r.name for r in self.relations)
 
     def start_episode(self, seed: int = 0) -> None:
         self.rngs = [np.random.default_rng([seed, *r.name.encode()]) for r in self.relations]
 
     def score_all(self, frames: np.ndarray, outputs: np.ndarray | None = None) -> np.ndarray:
-        """(N, relations) scores."""
+        """(N, relations) scores of consecutive frames of the current episode."""
         follow_ups = [r.transform_batch(frames, rng) for r, rng in zip(self.relations, self.rngs)]
         batch = np.concatenate(follow_ups if outputs is not None else [frames, *follow_ups])
-        predicted = self.model.predict(batch)[:, 1].reshape(-1, len(frames))
-        source = outputs[:, 1] if outputs is not None else predicted[0]
+        steering = self.model.steering_index
+        predicted = self.model.predict(batch)[:, steering].reshape(-1, len(frames))
+        source = outputs[:, steering] if outputs is not None else predicted[0]
         follow = predicted if outputs is not None else predicted[1:]
         expected = np.stack([r.expected(source) for r in self.relations])
         return np.abs(expected - follow).T
 
+    def score(self, frames: np.ndarray, outputs: np.ndarray | None = None, seed: int = 0,
+              batch_size: int = 64) -> dict[str, np.ndarray]:
+        """Offline: each relation's raw scores (N,) of a whole episode, by relation name."""
+        self.start_episode(seed)
+        parts = [self.score_all(frames[i:i + batch_size], None if outputs is None else outputs[i:i + batch_size])
+                 for i in range(0, len(frames), batch_size)]
+        columns = np.concatenate(parts).astype(np.float64) if parts else np.zeros((0, len(self.relations)))
+        return {r.name: columns[:, i] for i, r in enumerate(self.relations)}
+
+
+class MetamorphicMonitor(Monitor):
+    """One metamorphic relation as a monitor (MR1..MR5, or any registered relation)."""
+
+    def __init__(self, model, relation: MetamorphicRelation):
+        self.suite, self.name = MetamorphicSuite(model, [relation]), relation.name
+
+    def start_episode(self, seed: int = 0) -> None:
+        self.suite.start_episode(seed)
+
     def score_batch(self, frames, outputs=None):
-        """(N,) for one relation; (N, relations) for several, one column per relation."""
-        scores = self.score_all(frames, outputs)
-        return scores[:, 0] if len(self.relations) == 1 else scores
+        return self.suite.score_all(frames, outputs)[:, 0]

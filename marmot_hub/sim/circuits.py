@@ -11,7 +11,6 @@ from functools import lru_cache
 
 import numpy as np
 
-from marmot_hub.errors import unknown
 
 SPACING = 0.01  # centre-line sample spacing (m)
 HALF_WIDTH = 0.35  # centre line to the inner edge of a boundary tape (m): a 0.7 m lab lane
@@ -187,25 +186,7 @@ def build_circuit(name: str, spec: CircuitSpec) -> Circuit:
     return Circuit(name, centre, tuple(tapes))
 
 
-CIRCUITS: dict[str, CircuitSpec] = {
-    # training circuits: turns both ways (driven in both directions when recording)
-    "train-1": CircuitSpec("radial", seed=11, size=(1.6, 1.6), harmonics=4, amplitude=0.3, min_radius=0.6),
-    "train-2": CircuitSpec("radial", seed=23, size=(1.5, 1.5), harmonics=6, amplitude=0.35, min_radius=0.5,
-                           dashes=(("left", 0.55, 0.7, 0.02),)),
-    # evaluation circuit with many curves and sharp turns
-    "circuit-1": CircuitSpec("radial", seed=7, size=(1.5, 1.5), harmonics=6, amplitude=0.4, min_radius=0.5),
-    # four curves in the same direction, dashed boundary lines and an extra line inside the road
-    "circuit-2": CircuitSpec("rectangle", size=(3.2, 1.9), corner_radius=0.6,
-                             dashes=(("right", 0.05, 0.22, 0.03), ("left", 0.55, 0.7, 0.025)),
-                             extra_lines=((0.33, 0.42, 0.18),)),
-}
-TRAINING_CIRCUITS = ("train-1", "train-2")
-EVALUATION_CIRCUITS = ("circuit-1", "circuit-2")
-
-
 @lru_cache(maxsize=None)
-def get_circuit(name: str) -> Circuit:
-    """The named circuit (generated once per process)."""
-    if name not in CIRCUITS:
-        raise unknown("circuit", name, CIRCUITS)
-    return build_circuit(name, CIRCUITS[name])
+def get_circuit(name: str, spec: CircuitSpec) -> Circuit:
+    """The circuit a spec generates (once per process)."""
+    return build_circuit(name, spec)

@@ -14,11 +14,11 @@ from typing import Callable, Protocol
 import numpy as np
 
 from marmot_hub.sim.circuits import SPACING, Circuit
-from marmot_hub.sim.vehicle import RoverConfig
 
 
 class Driver(Protocol):
-    def reset(self, circuit: Circuit, rng: np.random.Generator) -> None: ...
+    def reset(self, circuit: Circuit, rng: np.random.Generator, world) -> None:
+        """Before the first frame: the circuit as driven, the episode's generator and its LabWorld."""
 
     def act(self, frame: np.ndarray, pose: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(label, executed) commands, each float32 (linear, angular)."""
@@ -41,11 +41,11 @@ class ExpertConfig:
 class Expert:
     """The expert driver; with perturb_rate > 0 it also injects seeded steering perturbations."""
 
-    def __init__(self, config: ExpertConfig = ExpertConfig(), rover: RoverConfig = RoverConfig()):
-        self.config, self.rover = config, rover
+    def __init__(self, config: ExpertConfig = ExpertConfig()):
+        self.config = config
 
-    def reset(self, circuit: Circuit, rng: np.random.Generator) -> None:
-        self.circuit, self.rng = circuit, rng
+    def reset(self, circuit: Circuit, rng: np.random.Generator, world) -> None:
+        self.circuit, self.rng, self.rover, self.fps = circuit, rng, world.rover, world.fps
         self._offset, self._left = 0.0, 0
 
     def command(self, pose: np.ndarray) -> np.ndarray:
@@ -72,9 +72,9 @@ class Expert:
         executed = label.copy()
         cfg = self.config
         if cfg.perturb_rate > 0:
-            if self._left == 0 and self.rng.random() < cfg.perturb_rate * 0.1:
+            if self._left == 0 and self.rng.random() < cfg.perturb_rate * (1 / self.fps):
                 self._offset = self.rng.choice([-1, 1]) * self.rng.uniform(*cfg.perturb_angular)
-                self._left = int(self.rng.uniform(*cfg.perturb_seconds) * 10)
+                self._left = int(self.rng.uniform(*cfg.perturb_seconds) * self.fps)
             if self._left > 0:
                 if abs(self.circuit.locate(pose[:2])[1]) > cfg.perturb_max_offset:
                     self._left = 0
@@ -85,13 +85,13 @@ class Expert:
 
 
 class ModelDriver:
-    """Drives with any callable from an RGB frame (120, 160, 3) uint8 to (linear, angular)."""
+    """Drives with any callable from an RGB camera frame (H, W, 3) uint8 to (linear, angular)."""
 
-    def __init__(self, model: Callable[[np.ndarray], np.ndarray], rover: RoverConfig = RoverConfig()):
-        self.model, self.rover = model, rover
+    def __init__(self, model: Callable[[np.ndarray], np.ndarray]):
+        self.model = model
 
-    def reset(self, circuit: Circuit, rng: np.random.Generator) -> None:
-        pass
+    def reset(self, circuit: Circuit, rng: np.random.Generator, world) -> None:
+        self.rover = world.rover
 
     def act(self, frame, pose):
         out = np.asarray(self.model(frame), np.float32).reshape(2)

@@ -6,21 +6,103 @@ perturbations, corruption noise) comes from one seeded generator, so a seed fixe
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from functools import lru_cache
 
 import numpy as np
 
-from marmot_hub.errors import MarmotError
-from marmot_hub.sim.circuits import CIRCUITS, Circuit, get_circuit
+from marmot_hub.errors import MarmotError, unknown
+from marmot_hub.sim.circuits import Circuit, CircuitSpec, get_circuit
 from marmot_hub.sim.corruptions import CORRUPTIONS, corrupt, num_severities
-from marmot_hub.sim.drivers import Driver
-from marmot_hub.sim.environment import ENVIRONMENTAL, EnvironmentalAnomaly, parse_environmental
+from marmot_hub.sim.drivers import Driver, Expert, ExpertConfig, ModelDriver
+from marmot_hub.sim.environment import ENVIRONMENTAL_KINDS, EnvironmentalAnomaly, parse_environmental
 from marmot_hub.sim.render import CameraConfig, Floor, Renderer
-from marmot_hub.sim.vehicle import DT, RoverConfig, is_out_of_bounds, step
+from marmot_hub.sim.vehicle import RoverConfig, is_out_of_bounds, step
 
 STATE_NAMES = ["x", "y", "yaw", "lap_progress", "lateral_offset", "heading_error", "linear_executed", "angular_executed"]
-EXTERNAL_ONSET_FRAME = 200  # external filter anomalies start after 20 s (paper §4.2)
+
+
+@dataclass(frozen=True)
+class LabWorld:
+    """What a case study simulates: its named circuits, the rover and its camera, the frame rate.
+    The lab itself (floor, tape, lights, anomalies) is the same for every case study that uses it."""
+
+    circuits: dict[str, CircuitSpec]
+    camera: CameraConfig
+    rover: RoverConfig
+    fps: int
+    anomaly_onset_frame: int  # external filter anomalies start here
+
+    state_names = STATE_NAMES
+
+    @property
+    def dt(self) -> float:
+        return 1 / self.fps
+
+    def circuit(self, name: str) -> Circuit:
+        """The named circuit (generated once per process); an unknown name names the valid ones."""
+        if name not in self.circuits:
+            raise unknown("circuit", name, self.circuits)
+        return get_circuit(name, self.circuits[name])
+
+    def run_episode(self, scenario: Scenario, driver: Driver, seed: int) -> Episode:
+        return run_episode(scenario, driver, seed, self)
+
+    def expert(self, perturb_rate: float = 0.0) -> Expert:
+        return Expert(ExpertConfig(perturb_rate=perturb_rate))
+
+    def model_driver(self, model) -> ModelDriver:
+        """model: uint8 RGB frame -> (linear, angular)."""
+        return ModelDriver(model)
+
+    def corruption(self, kind: str, severity: int) -> Corruption:
+        return Corruption(kind, severity, self.anomaly_onset_frame)
+
+    def parse_anomaly(self, text: str) -> Corruption | EnvironmentalAnomaly:
+        return parse_anomaly(text, self.anomaly_onset_frame)
+
+    def training_scenario(self, cfg, circuit: str, rng: np.random.Generator, index: int) -> Scenario:
+        """An expert lap of a training recording: direction alternating, from a perturbed start."""
+        return Scenario(
+            circuit,
+            reverse=index % 2 == 1,
+            laps=cfg.laps,
+            start=float(rng.uniform()),
+            start_lateral=float(rng.uniform(-cfg.start_lateral, cfg.start_lateral)),
+            start_heading=float(rng.uniform(-cfg.start_heading, cfg.start_heading)),
+        )
+
+    def evaluation_scenario(self, cfg, drive, rng: np.random.Generator) -> Scenario:
+        """An evaluation drive's scenario; its start (and jitter) drawn from the episode's generator."""
+        corruption, environment, start = None, (), float(rng.uniform())
+        if drive.group == "external_filter":
+            corruption = self.corruption(drive.anomaly, int(drive.severity))
+        elif drive.group == "external_environmental":
+            anomaly = parse_environmental(f"{drive.anomaly}:{drive.severity}" if drive.severity else drive.anomaly)
+            environment = (anomaly,)
+            start = (anomaly.position - cfg.external_environmental.lead + 0.05 * start) % 1.0
+        return Scenario(
+            drive.circuit, laps=cfg.laps, start=start,
+            start_lateral=float(rng.uniform(-cfg.start_lateral, cfg.start_lateral)),
+            start_heading=float(rng.uniform(-cfg.start_heading, cfg.start_heading)),
+            corruption=corruption, environment=environment,
+        )
+
+    @staticmethod
+    def scenario_record(scenario: Scenario) -> dict:
+        """The scenario as stored in an episode's annotation: enough to drive it again."""
+        c = scenario.corruption
+        return {**{k: getattr(scenario, k) for k in ("circuit", "reverse", "laps", "start", "start_lateral",
+                                                      "start_heading", "max_seconds", "frames_after_oob")},
+                "corruption": None if c is None else asdict(c),
+                "environment": [asdict(a) for a in scenario.environment]}
+
+    @staticmethod
+    def scenario_from_record(record: dict) -> Scenario:
+        c = record["corruption"]
+        return Scenario(**{k: v for k, v in record.items() if k not in ("corruption", "environment")},
+                        corruption=None if c is None else Corruption(**c),
+                        environment=tuple(EnvironmentalAnomaly(**a) for a in record["environment"]))
 
 
 @dataclass(frozen=True)
@@ -29,7 +111,7 @@ class Corruption:
 
     kind: str
     severity: int
-    onset_frame: int = EXTERNAL_ONSET_FRAME
+    onset_frame: int
 
     def __post_init__(self):
         if self.kind not in CORRUPTIONS:
@@ -56,7 +138,7 @@ class Scenario:
 
 @dataclass
 class Episode:
-    frames: dict[str, np.ndarray]  # image (T,120,160,3) uint8, state (T,S), action (T,2), anomaly (T,), oob (T,)
+    frames: dict[str, np.ndarray]  # image (T,H,W,3) uint8, state (T,S), action (T,2), anomaly (T,), oob (T,)
     oob_frame: int | None
     onset_frame: int | None
     laps_completed: int
@@ -67,37 +149,38 @@ class Episode:
 
 
 @lru_cache(maxsize=8)
-def _base_floor(circuit: str) -> Floor:
+def _base_floor(name: str, spec: CircuitSpec) -> Floor:
     """The lab floor of a circuit is the same in every episode."""
-    return Floor(get_circuit(circuit), seed=1000 + CIRCUITS[circuit].seed)
+    return Floor(get_circuit(name, spec), seed=1000 + spec.seed)
 
 
-def build_world(scenario: Scenario, camera: CameraConfig = CameraConfig()) -> tuple[Circuit, Renderer]:
+def build_world(scenario: Scenario, world: LabWorld) -> tuple[Circuit, Renderer]:
     """The circuit in the driving direction and a renderer of its floor with the anomalies in place."""
-    circuit = get_circuit(scenario.circuit)
+    circuit = world.circuit(scenario.circuit)
     if scenario.reverse:
         circuit = circuit.reversed()
-    base = _base_floor(scenario.circuit)
+    base = _base_floor(scenario.circuit, world.circuits[scenario.circuit])
     if not scenario.environment:
-        return circuit, Renderer(base, camera=camera)
+        return circuit, Renderer(base, world.camera)
     floor = base.copy()
     boxes = sum((a.apply(circuit, floor) for a in scenario.environment), ())
-    return circuit, Renderer(floor, boxes, camera)
+    return circuit, Renderer(floor, world.camera, boxes)
 
 
 def _in_range(s: float, rng_: tuple[float, float], length: float) -> bool:
     return (s - rng_[0]) % length <= rng_[1] - rng_[0]
 
 
-def run_episode(scenario: Scenario, driver: Driver, seed: int, rover: RoverConfig = RoverConfig()) -> Episode:
+def run_episode(scenario: Scenario, driver: Driver, seed: int, world: LabWorld) -> Episode:
     """Drive until the laps are done, a few frames after out-of-bounds, or time runs out."""
-    circuit, renderer = build_world(scenario)
+    circuit, renderer = build_world(scenario, world)
+    rover = world.rover
     rng = np.random.default_rng(seed)
-    driver.reset(circuit, rng)
+    driver.reset(circuit, rng, world)
     pose = circuit.pose_at(scenario.start * circuit.length, scenario.start_lateral, scenario.start_heading)
     exposure = 1.0 + 0.04 * rng.standard_normal()
     ranges = [a.active_range(circuit) for a in scenario.environment]
-    max_frames = int(scenario.max_seconds * scenario.laps / DT)
+    max_frames = int(scenario.max_seconds * scenario.laps / world.dt)
     s_prev, progress = circuit.locate(pose[:2])[0], 0.0
     out = {k: [] for k in ("image", "state", "action", "anomaly", "oob")}
     oob_frame = onset = None
@@ -128,7 +211,7 @@ def run_episode(scenario: Scenario, driver: Driver, seed: int, rover: RoverConfi
         if oob_frame is not None and t - oob_frame >= scenario.frames_after_oob:
             break
         slip = 1 + rover.slip * rng.standard_normal(2)
-        pose = step(pose, executed[0] * slip[0], executed[1] * slip[1])
+        pose = step(pose, executed[0] * slip[0], executed[1] * slip[1], world.dt)
     frames = {
         "image": np.stack(out["image"]),
         "state": np.asarray(out["state"], np.float32),
@@ -139,15 +222,16 @@ def run_episode(scenario: Scenario, driver: Driver, seed: int, rover: RoverConfi
     return Episode(frames, oob_frame, onset, int(max(progress, 0.0) // circuit.length))
 
 
-def parse_anomaly(text: str) -> Corruption | EnvironmentalAnomaly:
-    """`KIND:SEVERITY` for a corruption (severity 0..5), `KIND[:INTENSITY[:POSITION[:SIDE]]]` for the world."""
+def parse_anomaly(text: str, onset_frame: int) -> Corruption | EnvironmentalAnomaly:
+    """`KIND:SEVERITY` for a corruption (severity 0..5, from onset_frame on), `KIND[:INTENSITY[:POSITION[:SIDE]]]`
+    for the world."""
     kind, _, rest = text.partition(":")
-    if kind in ENVIRONMENTAL:
+    if kind in ENVIRONMENTAL_KINDS:
         return parse_environmental(text)
     if kind not in CORRUPTIONS:
-        raise MarmotError(f"unknown anomaly {kind!r}; valid: {', '.join(CORRUPTIONS + ENVIRONMENTAL)}")
+        raise MarmotError(f"unknown anomaly {kind!r}; valid: {', '.join((*CORRUPTIONS, *ENVIRONMENTAL_KINDS))}")
     try:
-        return Corruption(kind, int(rest))
+        return Corruption(kind, int(rest), onset_frame)
     except ValueError:
         raise MarmotError(f"anomaly {text!r}: expected {kind}:SEVERITY with an integer severity") from None
 

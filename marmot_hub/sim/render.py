@@ -24,10 +24,10 @@ MARGIN = 2.5  # floor modelled beyond the circuit (m)
 
 @dataclass(frozen=True)
 class CameraConfig:
-    """Front camera of the rover (metres, degrees)."""
+    """Front camera of the rover (pixels, metres, degrees); the image size is the case study's."""
 
-    width: int = 160
-    height: int = 120
+    width: int
+    height: int
     hfov_deg: float = 110.0
     mount_height: float = 0.3
     mount_forward: float = 0.2  # ahead of the rover's centre
@@ -157,7 +157,7 @@ class Box:
 class Renderer:
     """Renders the front-camera frame at any rover pose on a baked floor, plus boxes."""
 
-    def __init__(self, floor: Floor, boxes: tuple[Box, ...] = (), camera: CameraConfig = CameraConfig()):
+    def __init__(self, floor: Floor, camera: CameraConfig, boxes: tuple[Box, ...] = ()):
         self.camera, self.boxes, self.map = camera, boxes, floor.map
         self.texture = floor.bake()
         gx, gy, self.hits = camera.ground_points()

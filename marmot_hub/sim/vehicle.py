@@ -1,4 +1,4 @@
-"""LeoRover-like vehicle: unicycle kinematics at 10 FPS, front wheels for the out-of-bounds rule."""
+"""A small rover: unicycle kinematics stepped once per camera frame, front wheels for the out-of-bounds rule."""
 
 from __future__ import annotations
 
@@ -7,8 +7,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from marmot_hub.sim.circuits import Circuit
-
-DT = 0.1  # seconds per frame (10 FPS camera)
 
 
 @dataclass(frozen=True)
@@ -25,7 +23,7 @@ class RoverConfig:
         return float(np.clip(linear, 0.0, self.max_linear)), float(np.clip(angular, -self.max_angular, self.max_angular))
 
 
-def step(pose: np.ndarray, linear: float, angular: float, dt: float = DT) -> np.ndarray:
+def step(pose: np.ndarray, linear: float, angular: float, dt: float) -> np.ndarray:
     """Exact unicycle motion for dt at constant (linear, angular): an arc, or a straight line."""
     x, y, yaw = pose
     if abs(angular) < 1e-9:

@@ -1,4 +1,4 @@
-"""Model cards: huggingface_hub ModelCard rendered from the templates under `model_cards/`."""
+"""Model cards: huggingface_hub ModelCard rendered from the case study's template of the model's architecture."""
 
 from __future__ import annotations
 
@@ -6,11 +6,8 @@ from pathlib import Path
 
 from huggingface_hub import ModelCard, ModelCardData
 
-from marmot_hub.training.recipes import recipe_file
-
-TEMPLATE_DIR = Path(__file__).resolve().parents[2] / "model_cards"
 DESCRIPTIONS = {
-    "driving": "The original LeoRover lane-keeping driving model of the MarMot benchmark.",
+    "driving": "The original driving model of the case study in the MarMot benchmark.",
     "ensemble_member": "A member of the Ensemble monitor: the driving model retrained with another seed and split.",
     "mcdropout": "The driving model with dropout between all layers, sampled 16 times by the MC Dropout monitor.",
     "mutant": "A DeepCrime mutant of the driving model: a faulty model whose closed-loop drives are internal anomalies.",
@@ -18,7 +15,7 @@ DESCRIPTIONS = {
 }
 
 
-def write_card(folder: Path, spec, result, preset: str, sources: list[dict]) -> None:
+def write_card(folder: Path, spec, result, preset: str, sources: list[dict], case) -> None:
     """README.md of a model folder (replaces the mixin's generic card)."""
     data = ModelCardData(
         library_name="marmot_hub",
@@ -28,7 +25,7 @@ def write_card(folder: Path, spec, result, preset: str, sources: list[dict]) -> 
     )
     card = ModelCard.from_template(
         data,
-        template_path=TEMPLATE_DIR / ("selforacle.md" if spec.role == "autoencoder" else "leorover.md"),
+        template_path=case.card_template(spec.config.architecture),
         name=spec.name,
         description=DESCRIPTIONS[spec.role],
         spec=spec,
@@ -36,7 +33,8 @@ def write_card(folder: Path, spec, result, preset: str, sources: list[dict]) -> 
         fit=vars(spec.fit),
         result=result,
         preset=preset,
-        recipe=recipe_file(spec.family).name,
+        recipe=case.recipe_file(spec.family).name,
+        case_study=case,
         sources=sources,
     )
     card.save(folder / "README.md")

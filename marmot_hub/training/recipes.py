@@ -1,24 +1,20 @@
-"""Training recipes: one YAML file per model family under `training/`, one section per preset."""
+"""Training recipes: one YAML file per model family, shipped with each case study, one section per preset."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from pathlib import Path
-
 import draccus
 import yaml
 
 from marmot_hub.errors import MarmotError
-from marmot_hub.models.selforacle.configuration_selforacle import KINDS
+from marmot_hub.models import AUTOENCODERS
 from marmot_hub.training.mutations import Mutation
 from marmot_hub.training.trainer import FitConfig
-
-RECIPE_DIR = Path(__file__).resolve().parents[2] / "training"
 
 
 @dataclass
 class DrivingRecipe:
-    """The original driving model `leorover-dnn`."""
+    """The case study's original driving model."""
 
     fit: FitConfig = field(default_factory=FitConfig)
 
@@ -52,7 +48,7 @@ class MutantRecipe:
 
 @dataclass
 class SelfOracleRecipe:
-    kinds: list[str] = field(default_factory=lambda: list(KINDS))
+    kinds: list[str] = field(default_factory=lambda: list(AUTOENCODERS))
     seeds: int = 1
     augment_fraction: float = 0.6
     fit: FitConfig = field(default_factory=FitConfig)
@@ -62,13 +58,9 @@ FAMILIES = {"driving": DrivingRecipe, "ensemble": EnsembleRecipe, "mcdropout": M
             "mutants": MutantRecipe, "selforacle": SelfOracleRecipe}
 
 
-def recipe_file(family: str) -> Path:
-    return RECIPE_DIR / f"{family}.yaml"
-
-
-def load_recipe(family: str, preset: str):
-    """The preset's section of training/<family>.yaml as its typed recipe."""
-    path = recipe_file(family)
+def load_recipe(family: str, preset: str, case):
+    """The preset's section of the case study's recipe <family>.yaml as its typed recipe."""
+    path = case.recipe_file(family)
     try:
         sections = yaml.safe_load(path.read_text())
     except (OSError, yaml.YAMLError) as exc:
@@ -80,6 +72,7 @@ def load_recipe(family: str, preset: str):
         recipe = draccus.decode(FAMILIES[family], sections[preset] or {})
     except Exception as exc:  # draccus names the field; keep one line
         raise MarmotError(f"{path}: [{preset}] {' '.join(str(exc).split())}") from None
-    if family == "selforacle" and set(recipe.kinds) - set(KINDS):
-        raise MarmotError(f"{path}: [{preset}] kinds: unknown {sorted(set(recipe.kinds) - set(KINDS))}; valid: {', '.join(KINDS)}")
+    if family == "selforacle" and set(recipe.kinds) - set(AUTOENCODERS):
+        raise MarmotError(f"{path}: [{preset}] kinds: unknown {sorted(set(recipe.kinds) - set(AUTOENCODERS))}; "
+                          f"valid: {', '.join(AUTOENCODERS)}")
     return recipe

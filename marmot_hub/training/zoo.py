@@ -7,7 +7,6 @@ RUN/models/index.json lists the zoo (SPEC §5).
 
 from __future__ import annotations
 
-import json
 import os
 import shutil
 from dataclasses import dataclass
@@ -19,16 +18,12 @@ from tqdm import tqdm
 
 from marmot_hub.datasets import dataset_fingerprint, read_frames
 from marmot_hub.errors import MarmotError
-from marmot_hub.files import write_json_atomic
-from marmot_hub.models import LeoRoverConfig, LeoRoverNet, SelfOracleAutoencoder, SelfOracleConfig
+from marmot_hub.models import ModelIndex, build_model
 from marmot_hub.training.augment import selforacle_augment
 from marmot_hub.training.cards import write_card
 from marmot_hub.training.mutations import Mutation, apply_mutation
 from marmot_hub.training.recipes import load_recipe
 from marmot_hub.training.trainer import FitConfig, FitResult, fit
-
-DRIVING = "leorover-dnn"
-LOSS_WEIGHTS = (0.3, 0.7)  # linear, angular (paper)
 
 
 @dataclass
@@ -37,13 +32,14 @@ class ModelSpec:
 
     name: str
     role: str  # driving, mutant, ensemble_member, mcdropout, autoencoder
-    family: str  # recipe file under training/
-    config: LeoRoverConfig | SelfOracleConfig
+    family: str  # recipe file of the case study
+    config: object  # the model's config dataclass (its `architecture` names the class)
     fit: FitConfig
     seed: int
     belongs_to: str | None = None  # the driving model or mutant configuration it serves
     mutation: Mutation | None = None
     mutant_set: str | None = None  # misbehaving / non_misbehaving
+    augment: float = 0.0  # fraction of training samples augmented (SelfOracle's flip/translate/shadow/brightness)
 
     def index_entry(self, result: FitResult) -> dict:
         return {
@@ -60,21 +56,24 @@ def model_seed(name: str) -> int:
     return int(np.random.SeedSequence(list(name.encode())).generate_state(1)[0] % 2**31)
 
 
-def plan_zoo(preset: str) -> list[ModelSpec]:
-    """Every model of the preset, in training order."""
-    driving, ensemble, mcdropout = load_recipe("driving", preset), load_recipe("ensemble", preset), load_recipe("mcdropout", preset)
-    mutants, selforacle = load_recipe("mutants", preset), load_recipe("selforacle", preset)
-    mc_config = LeoRoverConfig(dropout=mcdropout.dropout, mc_dropout=True)
-    specs = [ModelSpec(DRIVING, "driving", "driving", LeoRoverConfig(), driving.fit, model_seed(DRIVING))]
+def plan_zoo(preset: str, case) -> list[ModelSpec]:
+    """Every model of the case study's preset, in training order."""
+    recipe = {family: load_recipe(family, preset, case) for family in ("driving", "ensemble", "mcdropout", "mutants", "selforacle")}
+    driving, ensemble, mcdropout = recipe["driving"], recipe["ensemble"], recipe["mcdropout"]
+    mutants, selforacle = recipe["mutants"], recipe["selforacle"]
+    original, config = case.driving_model, case.driving_config()
+    mc_config = case.driving_config(dropout=mcdropout.dropout, mc_dropout=True)
+    specs = [ModelSpec(original, "driving", "driving", config, driving.fit, model_seed(original))]
     for i in range(1, ensemble.members + 1):
-        name = f"{DRIVING}-ensemble-{i}"
-        specs.append(ModelSpec(name, "ensemble_member", "ensemble", LeoRoverConfig(), ensemble.fit, model_seed(name), DRIVING))
-    specs.append(ModelSpec(f"{DRIVING}-mcdropout", "mcdropout", "mcdropout", mc_config, mcdropout.fit, model_seed(f"{DRIVING}-mcdropout"), DRIVING))
+        name = f"{original}-ensemble-{i}"
+        specs.append(ModelSpec(name, "ensemble_member", "ensemble", config, ensemble.fit, model_seed(name), original))
+    specs.append(ModelSpec(f"{original}-mcdropout", "mcdropout", "mcdropout", mc_config, mcdropout.fit,
+                           model_seed(f"{original}-mcdropout"), original))
     for mutant_set, mutations in (("misbehaving", mutants.misbehaving), ("non_misbehaving", mutants.non_misbehaving)):
         for mutation in mutations:
             group = f"mutant-{mutation.slug}"
             for k in range(1, mutants.models_per_config + 1):
-                specs.append(ModelSpec(f"{group}-{k}", "mutant", "mutants", LeoRoverConfig(), mutants.fit,
+                specs.append(ModelSpec(f"{group}-{k}", "mutant", "mutants", config, mutants.fit,
                                        model_seed(f"{group}-{k}"), group, mutation, mutant_set))
             if mutants.mcdropout:
                 specs.append(ModelSpec(f"{group}-mcdropout", "mcdropout", "mutants", mc_config, mutants.fit,
@@ -82,24 +81,13 @@ def plan_zoo(preset: str) -> list[ModelSpec]:
     for kind in selforacle.kinds:
         for s in range(1, selforacle.seeds + 1):
             name = f"selforacle-{kind.lower()}" + (f"-{s}" if selforacle.seeds > 1 else "")
-            specs.append(ModelSpec(name, "autoencoder", "selforacle", SelfOracleConfig(kind=kind),
-                                   selforacle.fit, model_seed(name), DRIVING))
+            specs.append(ModelSpec(name, "autoencoder", "selforacle", case.autoencoder_config(kind), selforacle.fit,
+                                   model_seed(name), original, augment=selforacle.augment_fraction))
     return specs
 
 
-def driving_loss(model, masks, labels):
-    error = (model(masks).float() - labels) ** 2
-    return LOSS_WEIGHTS[0] * error[:, 0].mean() + LOSS_WEIGHTS[1] * error[:, 1].mean()
-
-
-def autoencoder_loss(model, images, _):
-    recon, kl = model(images)
-    loss = ((recon.float() - images.float() / 255) ** 2).mean()
-    return loss if kl is None else loss + kl.float() / recon[0].numel()
-
-
 class TrainingSet:
-    """The training recordings, decoded once; model inputs derived once and held as uint8."""
+    """The training recordings, decoded once; each model family's inputs derived once and held as uint8."""
 
     def __init__(self, run: Path):
         roots = sorted((Path(run) / "datasets").glob("training-*"))
@@ -110,54 +98,46 @@ class TrainingSet:
                         for root, p in zip(roots, parts)]
         self.frames = np.concatenate([p["image"] for p in parts])
         self.labels = torch.from_numpy(np.concatenate([p["action"] for p in parts]))
-        self._masks = self._yuv = None
+        self._inputs = {}
 
-    @property
-    def masks(self) -> torch.Tensor:
-        if self._masks is None:
-            self._masks = LeoRoverNet(LeoRoverConfig()).preprocess(self.frames)
-        return self._masks
-
-    @property
-    def yuv(self) -> torch.Tensor:
-        if self._yuv is None:
-            self._yuv = SelfOracleAutoencoder(SelfOracleConfig()).preprocess(self.frames)
-        return self._yuv
+    def inputs(self, model) -> torch.Tensor:
+        """The frames as the model's preprocessing gives them (shared by models of one input config)."""
+        key = (type(model), *(repr(getattr(model.config, f)) for f in model.preprocess_fields))
+        if key not in self._inputs:
+            self._inputs[key] = model.preprocess(self.frames)
+        return self._inputs[key]
 
 
-def train_model(spec: ModelSpec, data: TrainingSet, augment_fraction: float) -> tuple[torch.nn.Module, FitResult]:
+def train_model(spec: ModelSpec, data: TrainingSet) -> tuple[torch.nn.Module, FitResult]:
     """A freshly initialised model of the spec, trained on the (mutated) training set."""
     torch.manual_seed(spec.seed)
-    if isinstance(spec.config, LeoRoverConfig):
-        model = LeoRoverNet(spec.config)
-        masks, labels, cfg = apply_mutation(spec.mutation, data.masks, data.labels, spec.fit, np.random.default_rng(spec.seed))
-        return model, fit(model, driving_loss, masks, labels, cfg, spec.seed, spec.name)
-    model = SelfOracleAutoencoder(spec.config)
-    return model, fit(model, autoencoder_loss, data.yuv, None, spec.fit, spec.seed, spec.name, selforacle_augment(augment_fraction))
+    model = build_model(spec.config)
+    labels = data.labels if model.drives else None
+    inputs, labels, cfg = apply_mutation(spec.mutation, data.inputs(model), labels, spec.fit, np.random.default_rng(spec.seed))
+    augment = selforacle_augment(spec.augment) if spec.augment else None
+    return model, fit(model, type(model).training_loss, inputs, labels, cfg, spec.seed, spec.name, augment)
 
 
-def train_zoo(preset: str, run: Path) -> list[dict]:
-    """Train every model of the preset not yet in RUN/models; returns the index."""
+def train_zoo(preset: str, run: Path, case) -> list[dict]:
+    """Train every model of the case study's preset not yet in RUN/models; returns the index."""
     models = Path(run) / "models"
     models.mkdir(parents=True, exist_ok=True)
-    specs = plan_zoo(preset)
-    index_file = models / "index.json"
-    index = {e["name"]: e for e in json.loads(index_file.read_text())} if index_file.exists() else {}
-    augment_fraction = load_recipe("selforacle", preset).augment_fraction
+    specs = plan_zoo(preset, case)
+    index_file = ModelIndex(models)
+    index = {e["name"]: e for e in index_file.entries} if index_file.exists() else {}
     data = None
     for spec in tqdm(specs, desc="train zoo", unit="model"):
         final = models / spec.name
         if spec.name in index and (final / "model.safetensors").is_file():
             continue
         data = data or TrainingSet(run)
-        model, result = train_model(spec, data, augment_fraction)
+        model, result = train_model(spec, data)
         tmp = models / f".tmp-{spec.name}"
         shutil.rmtree(tmp, ignore_errors=True)
         model.save_pretrained(tmp)
-        write_card(tmp, spec, result, preset, data.sources)
+        write_card(tmp, spec, result, preset, data.sources, case)
         shutil.rmtree(final, ignore_errors=True)
         os.replace(tmp, final)
         index[spec.name] = spec.index_entry(result)
-        write_json_atomic(index_file, [index[s.name] for s in specs if s.name in index])
+        index_file.write([index[s.name] for s in specs if s.name in index])
     return [index[s.name] for s in specs]
-

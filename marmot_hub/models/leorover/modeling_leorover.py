@@ -10,22 +10,19 @@ import numpy as np
 import torch
 from torch import nn
 
-from marmot_hub.models.hub import MarmotModel, in_batches
+from marmot_hub.models.hub import MarmotModel, check_frames, in_batches
 from marmot_hub.models.leorover.configuration_leorover import LeoRoverConfig
 
-FRAME_SHAPE = (120, 160, 3)
-
-
-def check_frames(frames: np.ndarray) -> np.ndarray:
-    """uint8 RGB frames (N, 120, 160, 3), or a clear ValueError."""
-    frames = np.asarray(frames)
-    if frames.dtype != np.uint8 or frames.ndim != 4 or frames.shape[1:] != FRAME_SHAPE:
-        raise ValueError(f"frames: expected uint8 array of shape (N, 120, 160, 3), got {frames.dtype} {frames.shape}")
-    return frames
+FRAME_SHAPE = (120, 160, 3)  # the rover's camera frame
+LOSS_WEIGHTS = (0.3, 0.7)  # linear, angular (paper)
 
 
 class LeoRoverNet(MarmotModel):
-    architecture = "leorover-net"
+    config_class = LeoRoverConfig
+    preprocess_fields = ("hsv_low", "hsv_high")
+    drives = True
+    action_names = ("linear", "angular")  # m/s, rad/s
+    steering = "angular"
 
     def __init__(self, config: LeoRoverConfig):
         super().__init__()
@@ -46,7 +43,7 @@ class LeoRoverNet(MarmotModel):
 
     def preprocess(self, frames: np.ndarray) -> torch.Tensor:
         """RGB uint8 (N, 120, 160, 3) -> tape mask uint8 (N, 1, 120, 160) in {0, 1}."""
-        frames = check_frames(frames)
+        frames = check_frames(frames, FRAME_SHAPE)
         low, high = tuple(self.config.hsv_low), tuple(self.config.hsv_high)
 
         def tape(chunk):  # a chunk as one tall image: one OpenCV call each, a bounded HSV copy
@@ -65,4 +62,9 @@ class LeoRoverNet(MarmotModel):
     def predict(self, frames: np.ndarray) -> np.ndarray:
         """(linear, angular) float32 (N, 2) for uint8 RGB frames, dropout off."""
         self.eval()
-        return in_batches(lambda chunk: self(self.preprocess(chunk)).numpy(), check_frames(frames))
+        return in_batches(lambda chunk: self(self.preprocess(chunk)).numpy(), check_frames(frames, FRAME_SHAPE))
+
+    def training_loss(self, masks, labels):
+        """MSE weighted 0.3 linear / 0.7 angular (paper §4.1)."""
+        error = (self(masks).float() - labels) ** 2
+        return LOSS_WEIGHTS[0] * error[:, 0].mean() + LOSS_WEIGHTS[1] * error[:, 1].mean()

@@ -1,17 +1,41 @@
-"""SelfOracle autoencoders on the YUV 80x160x3 frame; the score is the reconstruction error."""
+"""SelfOracle autoencoders on the YUV frame; the score is the reconstruction error.
 
+Kinds are registered builders (`@autoencoder`), so a new kind is one entry, not a new branch."""
+
+
+from dataclasses import dataclass
+from typing import Callable
 
 import cv2
 import numpy as np
 import torch
 from torch import nn
 
-from marmot_hub.models.hub import INFERENCE_BATCH, MarmotModel, bf16_supported, in_batches
-from marmot_hub.models.leorover.modeling_leorover import check_frames
+from marmot_hub.errors import unknown
+from marmot_hub.models.hub import INFERENCE_BATCH, MarmotModel, bf16_supported, check_frames, in_batches
 from marmot_hub.models.selforacle.configuration_selforacle import SelfOracleConfig
 
-INPUT = (3, 80, 160)
-PIXELS = int(np.prod(INPUT))
+
+@dataclass(frozen=True)
+class AutoencoderKind:
+    """build(config, pixels) -> (encoder, decoder). A variational encoder outputs mean and
+    log-variance; a convolutional one runs channels-last (several times faster on CPU) and
+    predicts in bf16 where the CPU has bf16 units (3x faster, errors within 3e-4)."""
+
+    build: Callable[[SelfOracleConfig, int], tuple[nn.Module, nn.Module]]
+    convolutional: bool = False
+    variational: bool = False
+
+
+AUTOENCODERS: dict[str, AutoencoderKind] = {}
+
+
+def autoencoder(name: str, **flags):
+    def wrap(build):
+        AUTOENCODERS[name] = AutoencoderKind(build, **flags)
+        return build
+
+    return wrap
 
 
 def _dense(sizes: list[int]) -> list[nn.Module]:
@@ -25,57 +49,92 @@ def _conv_block(a: int, b: int, resize: nn.Module) -> list[nn.Module]:
     return [nn.Conv2d(a, b, 3, padding=1), nn.BatchNorm2d(b), nn.ReLU(inplace=True), resize]
 
 
+@autoencoder("SAE")
+def sae(config, pixels):
+    """One hidden layer of 64."""
+    return nn.Sequential(nn.Flatten(), *_dense([pixels, 64])), nn.Linear(64, pixels)
+
+
+@autoencoder("DAE")
+def dae(config, pixels):
+    """Dense 256-128-64-128-256."""
+    return (nn.Sequential(nn.Flatten(), *_dense([pixels, 256, 128, 64])),
+            nn.Sequential(*_dense([64, 128, 256]), nn.Linear(256, pixels)))
+
+
+@autoencoder("CAE", convolutional=True)
+def cae(config, pixels):
+    """Convolutions 64-32-16 with batch norm, max-pool / up-sample."""
+    encoder = nn.Sequential(*_conv_block(3, 64, nn.MaxPool2d(2)), *_conv_block(64, 32, nn.MaxPool2d(2)),
+                            *_conv_block(32, 16, nn.MaxPool2d(2)))
+    decoder = nn.Sequential(*_conv_block(16, 16, nn.Upsample(scale_factor=2)), *_conv_block(16, 32, nn.Upsample(scale_factor=2)),
+                            *_conv_block(32, 64, nn.Upsample(scale_factor=2)), nn.Conv2d(64, 3, 3, padding=1))
+    return encoder, decoder
+
+
+@autoencoder("VAE", variational=True)
+def vae(config, pixels):
+    """Hidden 512, a latent of `config.latent` (mean and log-variance)."""
+    return (nn.Sequential(nn.Flatten(), *_dense([pixels, 512]), nn.Linear(512, 2 * config.latent)),
+            nn.Sequential(*_dense([config.latent, 512]), nn.Linear(512, pixels)))
+
+
 class SelfOracleAutoencoder(MarmotModel):
-    architecture = "selforacle-autoencoder"
+    config_class = SelfOracleConfig
+    preprocess_fields = ("frame_shape", "input_shape", "crop_top")
 
     def __init__(self, config: SelfOracleConfig):
         super().__init__()
-        self.config = config
-        kind = config.kind
-        if kind == "SAE":
-            self.encoder, self.decoder = nn.Sequential(nn.Flatten(), *_dense([PIXELS, 64])), nn.Linear(64, PIXELS)
-        elif kind == "DAE":
-            self.encoder = nn.Sequential(nn.Flatten(), *_dense([PIXELS, 256, 128, 64]))
-            self.decoder = nn.Sequential(*_dense([64, 128, 256]), nn.Linear(256, PIXELS))
-        elif kind == "CAE":
-            self.encoder = nn.Sequential(*_conv_block(3, 64, nn.MaxPool2d(2)), *_conv_block(64, 32, nn.MaxPool2d(2)),
-                                         *_conv_block(32, 16, nn.MaxPool2d(2)))
-            self.decoder = nn.Sequential(*_conv_block(16, 16, nn.Upsample(scale_factor=2)), *_conv_block(16, 32, nn.Upsample(scale_factor=2)),
-                                         *_conv_block(32, 64, nn.Upsample(scale_factor=2)), nn.Conv2d(64, 3, 3, padding=1))
-            self.to(memory_format=torch.channels_last)  # several times faster convolutions on CPU
-        else:  # VAE: encoder gives mean and log-variance of a 2-d latent
-            self.encoder = nn.Sequential(nn.Flatten(), *_dense([PIXELS, 512]), nn.Linear(512, 2 * config.latent))
-            self.decoder = nn.Sequential(*_dense([config.latent, 512]), nn.Linear(512, PIXELS))
+        if config.kind not in AUTOENCODERS:
+            raise ValueError(f"SelfOracleConfig.kind: {unknown('autoencoder', config.kind, AUTOENCODERS)}")
+        self.config, self.kind = config, AUTOENCODERS[config.kind]
+        self.input = (3, *config.input_shape)
+        self.encoder, self.decoder = self.kind.build(config, int(np.prod(self.input)))
+        if self.kind.convolutional:
+            self.to(memory_format=torch.channels_last)
 
     def preprocess(self, frames: np.ndarray) -> torch.Tensor:
-        """RGB uint8 (N, 120, 160, 3) -> cropped YUV uint8 (N, 3, 80, 160)."""
-        frames = check_frames(frames)[:, self.config.crop_top:]
-        yuv = np.stack([cv2.cvtColor(np.ascontiguousarray(f), cv2.COLOR_RGB2YUV) for f in frames])
-        return torch.from_numpy(yuv).permute(0, 3, 1, 2).contiguous()
+        """RGB uint8 (N, H, W, 3) -> cropped (and resized) YUV uint8 (N, 3, h, w)."""
+        frames = check_frames(frames, (*self.config.frame_shape, 3))[:, self.config.crop_top:]
+        size = tuple(self.config.input_shape)
 
-    def forward(self, images: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None]:
-        """uint8 YUV (N, 3, 80, 160) -> reconstruction in [0, 1] (N, 3, 80, 160), and the VAE's KL term."""
+        def yuv(f):
+            f = np.ascontiguousarray(f)
+            if f.shape[:2] != size:
+                f = cv2.resize(f, size[::-1], interpolation=cv2.INTER_AREA)
+            return cv2.cvtColor(f, cv2.COLOR_RGB2YUV)
+
+        return torch.from_numpy(np.stack([yuv(f) for f in frames])).permute(0, 3, 1, 2).contiguous()
+
+    def forward(self, images: torch.Tensor):
+        """uint8 YUV (N, 3, h, w) -> reconstruction in [0, 1] (N, 3, h, w), and the VAE's KL term."""
         x = images.float() / 255
-        if self.config.kind == "CAE":
+        if self.kind.convolutional:
             x = x.contiguous(memory_format=torch.channels_last)
         code = self.encoder(x)
         kl = None
-        if self.config.kind == "VAE":
+        if self.kind.variational:
             mean, log_var = code.chunk(2, dim=1)
             code = mean + torch.randn_like(mean) * torch.exp(0.5 * log_var) if self.training else mean
             kl = -0.5 * torch.mean(torch.sum(1 + log_var - mean**2 - log_var.exp(), dim=1))
-        return torch.sigmoid(self.decoder(code)).reshape(-1, *INPUT), kl
+        return torch.sigmoid(self.decoder(code)).reshape(-1, *self.input), kl
 
     def reconstruction_error(self, images: torch.Tensor) -> torch.Tensor:
         """Per-image mean squared error (N,) of the reconstruction."""
         recon, _ = self(images)
         return ((recon.float() - images.float() / 255) ** 2).flatten(1).mean(1)
 
+    def training_loss(self, images, _):
+        """Reconstruction MSE, plus the VAE's KL term per value."""
+        recon, kl = self(images)
+        loss = ((recon.float() - images.float() / 255) ** 2).mean()
+        return loss if kl is None else loss + kl.float() / recon[0].numel()
+
     @torch.no_grad()
     def predict(self, frames: np.ndarray) -> np.ndarray:
         """Per-image reconstruction error float32 (N,) of uint8 RGB frames."""
         self.eval()
-        convolutional = self.config.kind == "CAE"  # full-resolution convolutions: 3x faster in bf16, errors within 3e-4
+        convolutional = self.kind.convolutional
         with torch.autocast("cpu", torch.bfloat16, enabled=convolutional and bf16_supported()):
             return in_batches(lambda chunk: self.reconstruction_error(self.preprocess(chunk)).float().numpy(),
-                              check_frames(frames), 8 if convolutional else INFERENCE_BATCH)
+                              frames, 8 if convolutional else INFERENCE_BATCH)
