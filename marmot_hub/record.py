@@ -4,8 +4,9 @@ Training recordings are driven by the expert; evaluation recordings (paper §4.2
 trained models, in closed loop, each episode filed by what happened (out of bounds or not).
 
 Presets are YAML files shipped with each case study (or any path), parsed into the typed
-dataclasses below with draccus; the case study's world builds and drives the scenarios. Every episode's seed derives from (run seed, dataset,
-episode index), so a resumed recording produces exactly the episodes a fresh one would.
+dataclasses below with draccus; the case study's world builds and drives the scenarios. Every
+episode's seed derives from (run seed, dataset, episode index), so a resumed recording produces
+exactly the episodes a fresh one would.
 """
 
 from __future__ import annotations
