@@ -8,6 +8,7 @@ import pytest
 
 from marmot_hub.case_studies import get_case_study
 from marmot_hub.evaluation import compute_metrics
+from marmot_hub.evaluation.protocol import counted_frames
 
 LEOROVER = get_case_study("leorover")
 
@@ -36,7 +37,7 @@ HAND_CASE = [
     _episode("nominal-c1", 1, "nominal", [0.1, 1.2, 0.3]),  # FP
     _episode("ext-c1", 0, "external_filter", [0, 0, 0, 2.0, 0, 0, 0], oob=5, onset=2),  # counts 0..4: TP
     _episode("ext-c1", 1, "external_filter", [0, 0, 0.3, 5.0, 0, 0], oob=3, onset=2),  # counts 0..2: FN (5.0 too late)
-    _episode("ext-c1", 2, "external_filter", [9.0, 9.0, 9.0, 9.0, 9.0, 9.0], oob=4, onset=4),  # cut-off at onset: FN
+    _episode("ext-c1", 2, "external_filter", [9.0, 9.0, 9.0, 9.0, 9.0, 9.0], oob=3, onset=4),  # cut-off before onset: FN
     _episode("ext-c1", 3, "external_filter", [0.2, 0.1, 0.0], onset=1),  # non-misbehaving, quiet
     _episode("ext-c1", 4, "external_filter", [0.2, 3.0, 0.0], onset=1),  # non-misbehaving, false alarm
 ]
@@ -86,7 +87,7 @@ def _independent_metrics(episodes, scores, margin=1.1):
                 return f
             cut = e.oob_frame - r
             onset = 0 if pd.isna(e.onset_frame) else e.onset_frame
-            return f[:cut] if cut > onset else []
+            return f[:cut] if cut >= 0 and cut >= onset else []
 
         def auc(pos, neg):
             pos_max = [max(counted(e)) if len(counted(e)) else None for e in pos]
@@ -162,3 +163,16 @@ def test_exact_areas_beside_the_paper_ones():
     assert mis["auc_roc_rank"] == pytest.approx(2 / 6)
     # ranked 2.0 (pos), 1.2, 0.5, 0.3 (pos): AP = 1/3 * 1 + 1/3 * 2/4
     assert mis["average_precision"] == pytest.approx(1 / 3 + 1 / 6)
+
+
+def test_a_cut_off_at_the_onset_counts_the_frames_before_it():
+    """The reference scripts count nothing only when the cut-off lies before the onset or frame 0;
+    at the onset they count the frames before it (process_verdicts_before_oob)."""
+    at_onset = {"misbehaved": True, "oob_frame": 80, "onset_frame": 0, "num_frames": 85}
+    assert counted_frames(at_onset, 80) == 0 and counted_frames(at_onset, 90) == 0
+    at_onset["onset_frame"] = 20
+    assert counted_frames(at_onset, 60) == 20 and counted_frames(at_onset, 61) == 0 and counted_frames(at_onset, 0) == 80
+    case = [_episode("threshold-c1", 0, "threshold", [0.2, 1.0, 0.4]), _episode("nominal-c1", 0, "nominal", [0.1, 0.5, 0.3]),
+            _episode("ext-c1", 0, "external_filter", [9.0] * 6, oob=4, onset=4)]
+    row = _row(compute_metrics(*_tables(case), LEOROVER), "external_filter", True)
+    assert (row["tp"], row["fn"]) == (1, 0)  # frames 0..3 count, and 9.0 alarms there

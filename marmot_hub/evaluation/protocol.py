@@ -19,14 +19,16 @@ AUC_THRESHOLDS = 500
 
 def counted_frames(episode: dict, reaction_frames: int = 0) -> int:
     """How many leading frames of a recording count. A misbehaving one counts up to (not including)
-    its first OOB frame minus `reaction_frames`; if that cut-off does not lie after the anomaly
-    onset, no anomalous frame could raise the alarm in time and nothing counts (a miss). Any
-    other recording counts all its frames."""
+    its first OOB frame minus `reaction_frames`; if that cut-off falls before the anomaly onset
+    (or before frame 0) nothing counts (a miss). A cut-off at the onset counts the frames before
+    it, as the reference scripts do (jonayerdi/marmot `process_verdicts_before_oob`: nothing only
+    when `index < 0 or index < detection_begin`, else `verdicts[:index]`). Any other recording
+    counts all its frames."""
     if not episode["misbehaved"]:
         return int(episode["num_frames"])
     cut = int(episode["oob_frame"]) - reaction_frames
     onset = 0 if pd.isna(episode["onset_frame"]) else int(episode["onset_frame"])
-    return cut if cut > onset else 0
+    return cut if cut >= max(onset, 0) else 0
 
 
 def recording_maximum(filtered: np.ndarray, counted: int) -> float:
