@@ -86,13 +86,15 @@ def test_an_environmental_kind_is_a_registry_entry():
 def test_a_mutation_operator_is_a_registry_entry():
     """A new DeepCrime operator: one registered function of (parameter, inputs, labels, fit, rng)."""
 
-    @operator("HNE", fraction=False)
-    def fewer_epochs(epochs, inputs, labels, fit, rng):
-        return inputs, labels, FitConfig(**{**vars(fit), "epochs": int(epochs)})
+    @operator("HBS", parameter="count")
+    def change_batch_size(size, inputs, labels, fit, rng, steering):
+        return inputs, labels, FitConfig(**{**vars(fit), "batch_size": int(size)})
 
     try:
         inputs, labels = torch.zeros((4, 1, 2, 2), dtype=torch.uint8), torch.zeros((4, 2))
-        _, _, fit = apply_mutation(Mutation("HNE", 3), inputs, labels, FitConfig(), np.random.default_rng(0))
-        assert fit.epochs == 3 and Mutation("HNE", 3).slug == "hne-3"
+        _, _, fit = apply_mutation(Mutation("HBS", 8), inputs, labels, FitConfig(), np.random.default_rng(0), 1)
+        assert fit.batch_size == 8 and Mutation("HBS", 8).slug == "hbs-8"
+        with pytest.raises(MarmotError, match="mutation HBS: parameter is an integer >= 1, got 0.5"):
+            Mutation("HBS", 0.5)
     finally:
-        OPERATORS.pop("HNE")
+        OPERATORS.pop("HBS")

@@ -95,11 +95,11 @@ def test_mutations_change_what_they_should():
     masks = torch.zeros((200, 1, 120, 160), dtype=torch.uint8)
     labels = torch.zeros((200, 2))
     fit_cfg = FitConfig()
-    m, y, cfg = apply_mutation(Mutation("HLR", 0.01), masks, labels, fit_cfg, rng)
+    m, y, cfg = apply_mutation(Mutation("HLR", 0.01), masks, labels, fit_cfg, rng, 1)
     assert cfg.lr == 0.01 and m is masks and y is labels
-    m, y, cfg = apply_mutation(Mutation("TAN", 0.25), masks, labels, fit_cfg, rng)
+    m, y, cfg = apply_mutation(Mutation("TAN", 0.25), masks, labels, fit_cfg, rng, 1)
     assert abs(m.float().mean().item() - 0.25) < 0.01 and masks.sum() == 0 and cfg == fit_cfg
-    m, y, cfg = apply_mutation(Mutation("TCL", 0.2), masks, labels, fit_cfg, rng)
+    m, y, cfg = apply_mutation(Mutation("TCL", 0.2), masks, labels, fit_cfg, rng, 1)
     changed = (y != 0).any(1)
     assert 0.1 < changed.float().mean() < 0.3 and labels.abs().sum() == 0
     assert (y[changed, 0] >= 0).all() and (y[changed, 0] < 0.5).all() and (y[changed, 1].abs() <= 2).all()
@@ -107,6 +107,24 @@ def test_mutations_change_what_they_should():
         Mutation("XYZ", 0.1)
     with pytest.raises(MarmotError):
         Mutation("TAN", 1.5)
+
+
+def test_training_data_and_epoch_mutations():
+    """TRD drops samples at random, TUD only sharp turns (top quarter of |steering|), HNE cuts epochs."""
+    rng = np.random.default_rng(0)
+    inputs = torch.arange(1000, dtype=torch.uint8).reshape(1000, 1, 1, 1)
+    labels = torch.zeros((1000, 2))
+    labels[:, 1] = torch.linspace(-2, 2, 1000)
+    m, y, _ = apply_mutation(Mutation("TRD", 0.3), inputs, labels, FitConfig(), rng, 1)
+    assert 650 < len(m) < 750 and len(y) == len(m) and len(labels) == 1000
+    m, y, _ = apply_mutation(Mutation("TUD", 0.8), inputs, labels, FitConfig(), rng, 1)
+    sharp = labels[:, 1].abs() >= np.quantile(labels[:, 1].abs().numpy(), 0.75)
+    kept_sharp = int((y[:, 1].abs() >= labels[:, 1].abs()[sharp].min()).sum())
+    assert len(y) == 1000 - int(sharp.sum()) + kept_sharp and 30 < kept_sharp < 70  # ~20% of 250 sharp turns kept
+    _, _, cfg = apply_mutation(Mutation("HNE", 3), inputs, labels, FitConfig(epochs=30), rng, 1)
+    assert cfg.epochs == 3
+    with pytest.raises(MarmotError, match="integer >= 1"):
+        Mutation("HNE", 0.5)
 
 
 def test_augmentation_is_seeded_and_keeps_shape():

@@ -113,7 +113,8 @@ def train_model(spec: ModelSpec, data: TrainingSet) -> tuple[torch.nn.Module, Fi
     torch.manual_seed(spec.seed)
     model = build_model(spec.config)
     labels = data.labels if model.drives else None
-    inputs, labels, cfg = apply_mutation(spec.mutation, data.inputs(model), labels, spec.fit, np.random.default_rng(spec.seed))
+    inputs, labels, cfg = apply_mutation(spec.mutation, data.inputs(model), labels, spec.fit, np.random.default_rng(spec.seed),
+                                         model.steering_index if model.drives else None)
     augment = selforacle_augment(spec.augment) if spec.augment else None
     return model, fit(model, type(model).training_loss, inputs, labels, cfg, spec.seed, spec.name, augment)
 
