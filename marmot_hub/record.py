@@ -18,6 +18,7 @@ import draccus
 import numpy as np
 from tqdm import tqdm
 
+from marmot_hub.case_studies import remember_case_study
 from marmot_hub.datasets import EpisodeAnnotation, EpisodeWriter, completed_episodes
 from marmot_hub.errors import MarmotError
 from marmot_hub.models import ModelIndex
@@ -121,6 +122,7 @@ def episode_seed(seed: int, dataset: str, index: int) -> int:
 def record_training(preset: DatasetPreset, out: Path, case, seed: int = 0, *, overwrite=False, resume=False) -> list[Path]:
     """Record the preset's training datasets of a case study into out/datasets/training-<circuit>."""
     cfg, world, paths = preset.training, case.world, []
+    remember_case_study(out, case)
     for circuit in cfg.circuits:
         name = f"training-{circuit}"
         root = Path(out) / "datasets" / name
@@ -197,6 +199,7 @@ def record_evaluation(preset: DatasetPreset, out: Path, case, seed: int = 0, *, 
 
     models_dir = Path(out) / "models"
     cfg, world, loaded, paths = preset.evaluation, case.world, {}, []
+    remember_case_study(out, case)
     for name, drives in plan_evaluation(cfg, ModelIndex(models_dir)).items():
         root = Path(out) / "datasets" / name
         with EpisodeWriter(root, f"marmot/{name}", case, world.state_names, resume=resume, overwrite=overwrite) as writer:

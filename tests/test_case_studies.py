@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import torch
 
-from marmot_hub.case_studies import CaseStudy, case_study_names, get_case_study, run_case_study
+from marmot_hub.case_studies import CaseStudy, case_study_names, get_case_study, remember_case_study, run_case_study
 from marmot_hub.case_studies.leorover import LeoRoverCaseStudy
 from marmot_hub.errors import MarmotError
 from marmot_hub.sim.environment import ENVIRONMENTAL_KINDS, environmental
@@ -57,7 +57,8 @@ def test_a_case_study_is_a_registry_entry(tmp_path):
         assert "slow-rover" in case_study_names() and case.anomaly_onset_frame == 100
         assert case.reaction_frames == tuple(range(0, 51, 5)) and case.world.dt == 0.2
         assert case.presets == []  # its presets would ship beside its own module (tests/presets/)
-        assert run_case_study(tmp_path, "slow-rover").name == "slow-rover"
+        assert run_case_study(tmp_path, "slow-rover").name == "slow-rover" and not (tmp_path / "run.json").exists()
+        remember_case_study(tmp_path, case)  # as the recording stages do
         assert run_case_study(tmp_path).name == "slow-rover"  # remembered in RUN/run.json
         with pytest.raises(MarmotError, match="a slow-rover run; it cannot take --case-study leorover"):
             run_case_study(tmp_path, "leorover")

@@ -145,9 +145,7 @@ def _recorded(run: Path) -> set[str]:
 
 def run_case_study(run: Path, requested: str | None = None) -> CaseStudy:
     """The case study of a run: RUN/run.json, else its datasets' annotations, else `requested`
-    (default leorover); written to RUN/run.json. A request that contradicts the run is an error."""
-    from marmot_hub.files import write_json_atomic
-
+    (default leorover). A request that contradicts the run is an error."""
     run = Path(run)
     file = run / RUN_FILE
     if file.is_file():
@@ -162,12 +160,19 @@ def run_case_study(run: Path, requested: str | None = None) -> CaseStudy:
     name = next(iter(found), requested or DEFAULT)
     if requested and requested != name:
         raise MarmotError(f"{run}: a {name} run; it cannot take --case-study {requested}")
-    case = get_case_study(name)
-    if not file.is_file() and run.is_dir():
-        write_json_atomic(file, {"case_study": name})
-    return case
+    return get_case_study(name)
+
+
+def remember_case_study(run: Path, case: CaseStudy) -> None:
+    """Write RUN/run.json where it is missing: what the stages that create a run's contents do."""
+    from marmot_hub.files import write_json_atomic
+
+    file = Path(run) / RUN_FILE
+    if not file.is_file():
+        Path(run).mkdir(parents=True, exist_ok=True)
+        write_json_atomic(file, {"case_study": case.name})
 
 
 from marmot_hub.case_studies import leorover  # noqa: E402,F401  (registers the built-in case studies)
 
-__all__ = ["CaseStudy", "case_study_names", "get_case_study", "run_case_study"]
+__all__ = ["CaseStudy", "case_study_names", "get_case_study", "remember_case_study", "run_case_study"]
