@@ -11,7 +11,9 @@ recipes and card templates shipped as package data). Stages take the case study 
 from __future__ import annotations
 
 import abc
+import importlib
 import json
+import pkgutil
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
@@ -173,6 +175,7 @@ def remember_case_study(run: Path, case: CaseStudy) -> None:
         write_json_atomic(file, {"case_study": case.name})
 
 
-from marmot_hub.case_studies import leorover  # noqa: E402,F401  (registers the built-in case studies)
+for _package in pkgutil.iter_modules(__path__):  # every case-study package below registers itself on import
+    importlib.import_module(f"{__name__}.{_package.name}")
 
 __all__ = ["CaseStudy", "case_study_names", "get_case_study", "remember_case_study", "run_case_study"]
