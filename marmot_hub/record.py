@@ -109,7 +109,7 @@ def _check_preset(preset: DatasetPreset, path: Path, world) -> None:
                     raise MarmotError(f"{path}: evaluation.external_filter.{target}: {exc}") from None
         for spec in getattr(ev.external_environmental, target):
             try:
-                world.parse_anomaly(spec)
+                world.environmental(spec)
             except MarmotError as exc:
                 raise MarmotError(f"{path}: evaluation.external_environmental.{target}: {exc}") from None
 

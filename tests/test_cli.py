@@ -160,3 +160,9 @@ def test_a_run_remembers_its_case_study(smoke_run, tmp_path):
         assert status == 2 and "unknown case study 'dave9'" in error_line(err)
     finally:
         (smoke_run / "run.json").write_text(json.dumps({"case_study": "leorover"}))
+
+
+def test_a_preset_naming_a_corruption_as_an_environmental_anomaly_is_refused(tmp_path):
+    (tmp_path / "env.yaml").write_text('evaluation:\n  circuits: [circuit-1]\n  external_environmental:\n    misbehaving: ["fog:3"]\n')
+    status, _, err = marmot("record", "--preset", str(tmp_path / "env.yaml"), "--out", str(tmp_path / "run"))
+    assert status == 2 and "external_environmental.misbehaving: unknown environmental anomaly 'fog'" in error_line(err)

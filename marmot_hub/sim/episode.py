@@ -61,6 +61,11 @@ class LabWorld:
     def parse_anomaly(self, text: str) -> Corruption | EnvironmentalAnomaly:
         return parse_anomaly(text, self.anomaly_onset_frame)
 
+    @staticmethod
+    def environmental(text: str) -> EnvironmentalAnomaly:
+        """An anomaly in the world, `kind[:intensity[:position[:side]]]`."""
+        return parse_environmental(text)
+
     def training_scenario(self, cfg, circuit: str, rng: np.random.Generator, index: int) -> Scenario:
         """An expert lap of a training recording: direction alternating, from a perturbed start."""
         return Scenario(
@@ -78,7 +83,7 @@ class LabWorld:
         if drive.group == "external_filter":
             corruption = self.corruption(drive.anomaly, int(drive.severity))
         elif drive.group == "external_environmental":
-            anomaly = parse_environmental(f"{drive.anomaly}:{drive.severity}" if drive.severity else drive.anomaly)
+            anomaly = self.environmental(f"{drive.anomaly}:{drive.severity}" if drive.severity else drive.anomaly)
             environment = (anomaly,)
             start = (anomaly.position - cfg.external_environmental.lead + 0.05 * start) % 1.0
         return Scenario(
