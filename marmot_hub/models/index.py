@@ -7,6 +7,7 @@ mutant configuration a model serves) and its training figures."""
 from __future__ import annotations
 
 import json
+from functools import cached_property
 from pathlib import Path
 
 from marmot_hub.errors import MarmotError
@@ -23,9 +24,9 @@ class ModelIndex:
     def exists(self) -> bool:
         return self.file.is_file()
 
-    @property
+    @cached_property
     def entries(self) -> list[dict]:
-        """The entries in training order; a clear error where there is no (readable) index."""
+        """The entries in training order, read once; a clear error where there is no (readable) index."""
         try:
             entries = json.loads(self.file.read_text())
         except FileNotFoundError:
@@ -59,6 +60,7 @@ class ModelIndex:
     def write(self, entries: list[dict]) -> None:
         self.models.mkdir(parents=True, exist_ok=True)
         write_json_atomic(self.file, entries)
+        self.entries = list(entries)
 
     def add(self, entry: dict) -> None:
         """Add or replace one entry (a pulled model joining the run)."""

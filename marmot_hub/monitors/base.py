@@ -20,6 +20,14 @@ from marmot_hub.errors import MarmotError
 from marmot_hub.models.index import ModelIndex
 
 
+def in_episode_batches(score, frames: np.ndarray, outputs: np.ndarray | None, batch_size: int, empty: np.ndarray) -> np.ndarray:
+    """score(frames, outputs) over consecutive batches of an episode, concatenated as float64
+    (`empty` for an episode without frames)."""
+    parts = [score(frames[i:i + batch_size], None if outputs is None else outputs[i:i + batch_size])
+             for i in range(0, len(frames), batch_size)]
+    return np.concatenate(parts).astype(np.float64) if parts else empty
+
+
 class Monitor(ABC):
     name: str = ""
 
@@ -40,9 +48,7 @@ class Monitor(ABC):
     def score(self, frames: np.ndarray, outputs: np.ndarray | None = None, seed: int = 0, batch_size: int = 64) -> np.ndarray:
         """Offline: raw scores (N,) of a whole episode, in batches."""
         self.start_episode(seed)
-        parts = [self.score_batch(frames[i:i + batch_size], None if outputs is None else outputs[i:i + batch_size])
-                 for i in range(0, len(frames), batch_size)]
-        return np.concatenate(parts).astype(np.float64) if parts else np.zeros(0)
+        return in_episode_batches(self.score_batch, frames, outputs, batch_size, np.zeros(0))
 
     def score_frame(self, frame: np.ndarray, output: np.ndarray | None = None) -> float:
         """Online: the raw score of the next frame of the current episode."""

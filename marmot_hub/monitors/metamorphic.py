@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from marmot_hub.monitors.base import Monitor
+from marmot_hub.monitors.base import Monitor, in_episode_batches
 from marmot_hub.monitors.relations import MetamorphicRelation
 
 
@@ -35,9 +35,7 @@ class MetamorphicSuite:
               batch_size: int = 64) -> dict[str, np.ndarray]:
         """Offline: each relation's raw scores (N,) of a whole episode, by relation name."""
         self.start_episode(seed)
-        parts = [self.score_all(frames[i:i + batch_size], None if outputs is None else outputs[i:i + batch_size])
-                 for i in range(0, len(frames), batch_size)]
-        columns = np.concatenate(parts).astype(np.float64) if parts else np.zeros((0, len(self.relations)))
+        columns = in_episode_batches(self.score_all, frames, outputs, batch_size, np.zeros((0, len(self.relations))))
         return {r.name: columns[:, i] for i, r in enumerate(self.relations)}
 
 
