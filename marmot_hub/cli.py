@@ -124,6 +124,35 @@ def cmd_train(args):
     print(f"{len(index)} models in {args.out / 'models'} (index.json)")
 
 
+def cmd_calibrate(args):
+    from marmot_hub.frontier.calibration import calibrate_anomalies
+    from marmot_hub.record import load_preset
+
+    case = _run_case_study(args, args.run)
+    preset = load_preset(args.preset, case)
+    found = calibrate_anomalies(args.run, preset.evaluation, preset.calibration, case, args.seed)
+    _print_frontiers(found, ("group", "kind", "circuit", "placement", "role", "intensity", "paper_level", "oob_rate", "laps"), args)
+
+
+def cmd_mutate(args):
+    from marmot_hub.frontier.mutants import search_mutants
+    from marmot_hub.record import load_preset
+
+    case = _run_case_study(args, args.run)
+    found = search_mutants(args.run, args.preset, load_preset(args.preset, case).evaluation, case, args.seed)
+    _print_frontiers(found, ("operator", "parameter", "role", "killed", "p_value", "oob_rate", "steering_correlation",
+                             "median_frames_to_oob"), args)
+
+
+def _print_frontiers(found: list[dict], columns, args):
+    if args.json:
+        print(json.dumps(found))
+        return
+    for entry in found:
+        print("  ".join(f"{c}={entry[c]}" for c in columns if entry.get(c) is not None))
+    print(f"{len(found)} frontiers in {args.run / 'calibration.json'}")
+
+
 def cmd_score(args):
     from marmot_hub.evaluation import score_run
 
@@ -225,6 +254,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_drive)
+
+    for name, func, text in (("calibrate", cmd_calibrate, "find each anomaly kind's intensity at the original model's frontier"),
+                             ("mutate", cmd_mutate, "search each `auto` mutation operator's weakest killed parameter")):
+        p = sub.add_parser(name, help=f"{text} (into RUN/calibration.json)")
+        case_study_option(p)
+        p.add_argument("--run", required=True, type=Path, help="run folder with trained models")
+        p.add_argument("--preset", default="quick", help="preset name or YAML path (default quick)")
+        p.add_argument("--seed", type=int, default=0)
+        p.add_argument("--json", action="store_true", help="the frontiers as one JSON list")
+        p.set_defaults(func=func)
 
     p = sub.add_parser("score", help="score every monitor on every evaluation episode of RUN")
     p.add_argument("--out", required=True, type=Path, help="run folder")

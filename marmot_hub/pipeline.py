@@ -1,6 +1,7 @@
 """`marmot benchmark`: every stage in order, each cached by a marker written when it completes.
 
-record -> train -> evalrecord (closed-loop evaluation recordings) -> score -> evaluate. A stage's
+record -> train -> calibrate (anomaly intensities at the model's frontier) -> mutate (mutant
+search) -> evalrecord (closed-loop evaluation recordings) -> score -> evaluate. A stage's
 outputs are complete before its marker is written; a stage cut off halfway resumes (recordings,
 models, per-dataset scores) or is redone (evaluation) on the next run."""
 
@@ -12,6 +13,8 @@ from pathlib import Path
 
 from marmot_hub.evaluation import evaluate_run, score_run
 from marmot_hub.files import write_json_atomic
+from marmot_hub.frontier.calibration import calibrate_anomalies
+from marmot_hub.frontier.mutants import search_mutants
 from marmot_hub.record import load_preset, record_evaluation, record_training
 from marmot_hub.training.zoo import train_zoo
 
@@ -35,6 +38,8 @@ def run_benchmark(preset_name: str, out: Path, case, seed: int = 0) -> dict:
     stages = {
         "record": lambda: {"datasets": [str(p) for p in record_training(preset, out, case, seed, resume=True)]},
         "train": lambda: {"models": len(train_zoo(preset_name, out, case))},
+        "calibrate": lambda: {"frontiers": len(calibrate_anomalies(out, preset.evaluation, preset.calibration, case, seed))},
+        "mutate": lambda: {"mutants": len(search_mutants(out, preset_name, preset.evaluation, case, seed))},
         "evalrecord": lambda: {"datasets": [str(p) for p in record_evaluation(preset, out, case, seed, resume=True)]},
         "score": lambda: {"rows": len(score_run(out))},
         "evaluate": lambda: _headline(evaluate_run(out)),

@@ -11,7 +11,7 @@ exactly the episodes a fresh one would.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import draccus
@@ -21,7 +21,11 @@ from tqdm import tqdm
 from marmot_hub.case_studies import remember_case_study
 from marmot_hub.datasets import EpisodeAnnotation, EpisodeWriter, completed_episodes
 from marmot_hub.errors import MarmotError
+from marmot_hub.frontier.calibration import CalibrationConfig, calibrated_setting
+from marmot_hub.frontier.probes import CalibrationFile
 from marmot_hub.models import ModelIndex
+
+AUTO = "auto"  # a severity or intensity that `marmot calibrate` finds
 
 
 @dataclass
@@ -38,16 +42,18 @@ class TrainingRecording:
 
 @dataclass
 class CorruptionDrives:
-    """Image corruptions from the anomaly onset; the severities of the drives aimed at each set."""
+    """Image corruptions from the anomaly onset; the severities of the drives aimed at each set
+    (`auto`: the one calibration found for the circuit; a kind it found none for is not driven)."""
 
     repeats: int = 2  # drives per (kind, severity)
-    misbehaving: dict[str, list[int]] = field(default_factory=dict)
-    non_misbehaving: dict[str, list[int]] = field(default_factory=dict)
+    misbehaving: dict[str, list[float | str]] = field(default_factory=dict)
+    non_misbehaving: dict[str, list[float | str]] = field(default_factory=dict)
 
 
 @dataclass
 class EnvironmentalDrives:
-    """Anomalies in the world, as `kind:intensity:position:side`, for the drives aimed at each set."""
+    """Anomalies in the world, as `kind:intensity:position:side`, for the drives aimed at each set;
+    `kind:auto` (or `kind:auto:curve`, `kind:auto:straight`) as calibration placed it."""
 
     repeats: int = 1
     lead: float = 0.3  # lap fraction driven before the anomaly's position
@@ -77,6 +83,7 @@ class EvaluationRecording:
 class DatasetPreset:
     training: TrainingRecording = field(default_factory=TrainingRecording)
     evaluation: EvaluationRecording = field(default_factory=EvaluationRecording)
+    calibration: CalibrationConfig = field(default_factory=CalibrationConfig)
 
 
 def load_preset(name: str, case) -> DatasetPreset:
@@ -87,6 +94,7 @@ def load_preset(name: str, case) -> DatasetPreset:
     except Exception as exc:  # draccus reports the field; keep it to one line
         raise MarmotError(f"{path}: invalid preset: {' '.join(str(exc).split())}") from None
     _check_preset(preset, path, case.world)
+    preset.calibration.check(str(path))
     return preset
 
 
@@ -104,12 +112,18 @@ def _check_preset(preset: DatasetPreset, path: Path, world) -> None:
         for kind, severities in getattr(ev.external_filter, target).items():
             for severity in severities:
                 try:
-                    world.corruption(kind, severity)
-                except MarmotError as exc:
-                    raise MarmotError(f"{path}: evaluation.external_filter.{target}: {exc}") from None
+                    world.corruption(kind, 0.0 if severity == AUTO else float(severity))
+                except (MarmotError, ValueError) as exc:
+                    raise MarmotError(f"{path}: evaluation.external_filter.{target}: {kind}: {exc}") from None
         for spec in getattr(ev.external_environmental, target):
+            kind, _, setting = spec.partition(":")
             try:
-                world.environmental(spec)
+                if setting.split(":")[0] == AUTO:
+                    world.environmental(kind)
+                    if setting.split(":")[1:] not in ([], ["curve"], ["straight"]):
+                        raise MarmotError(f"{spec!r}: expected {kind}:auto[:curve|:straight]")
+                else:
+                    world.environmental(spec)
             except MarmotError as exc:
                 raise MarmotError(f"{path}: evaluation.external_environmental.{target}: {exc}") from None
 
@@ -159,13 +173,21 @@ class Drive:
         return f"{self.group}-{self.circuit}"
 
 
-def plan_evaluation(cfg: EvaluationRecording, index: ModelIndex) -> dict[str, list[Drive]]:
+def plan_evaluation(cfg: EvaluationRecording, index: ModelIndex, calibrated: list[dict] | None = None) -> dict[str, list[Drive]]:
     """Every evaluation drive, by dataset, in recording order. The original model and the mutants
-    come from the model index."""
+    come from the model index, `auto` settings from the calibration's anomaly frontiers."""
     plan: dict[str, list[Drive]] = {}
     driving, entries = index.driving_model, index.entries
 
     def add(drive: Drive, times: int = 1):
+        if drive.severity is not None and drive.severity.split(":")[0] == AUTO:
+            if calibrated is None:
+                raise MarmotError(f"{drive.anomaly}: 'auto' needs the anomaly calibration (run `marmot calibrate --run RUN` first)")
+            placement = drive.severity.split(":")[1] if ":" in drive.severity else None
+            setting = calibrated_setting(calibrated, drive.anomaly, drive.circuit, drive.target, placement)
+            if setting is None:
+                return
+            drive = replace(drive, severity=setting)
         plan.setdefault(drive.dataset, []).extend([drive] * times)
 
     add(Drive("threshold", cfg.circuits[0], driving), cfg.threshold)
@@ -174,7 +196,8 @@ def plan_evaluation(cfg: EvaluationRecording, index: ModelIndex) -> dict[str, li
         for target in TARGETS:
             for kind, severities in getattr(cfg.external_filter, target).items():
                 for severity in severities:
-                    add(Drive("external_filter", circuit, driving, target, kind, str(severity)), cfg.external_filter.repeats)
+                    setting = severity if severity == AUTO else f"{severity:g}"
+                    add(Drive("external_filter", circuit, driving, target, kind, setting), cfg.external_filter.repeats)
             for spec in getattr(cfg.external_environmental, target):
                 kind, _, setting = spec.partition(":")
                 add(Drive("external_environmental", circuit, driving, target, kind, setting or None),
@@ -200,7 +223,9 @@ def record_evaluation(preset: DatasetPreset, out: Path, case, seed: int = 0, *, 
     models_dir = Path(out) / "models"
     cfg, world, loaded, paths = preset.evaluation, case.world, {}, []
     remember_case_study(out, case)
-    for name, drives in plan_evaluation(cfg, ModelIndex(models_dir)).items():
+    file = CalibrationFile(out)
+    calibrated = file.read()["anomalies"] if file.path.is_file() else None
+    for name, drives in plan_evaluation(cfg, ModelIndex(models_dir), calibrated).items():
         root = Path(out) / "datasets" / name
         with EpisodeWriter(root, f"marmot/{name}", case, world.state_names, resume=resume, overwrite=overwrite) as writer:
             start = completed_episodes(root) if resume else 0

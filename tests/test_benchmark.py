@@ -23,7 +23,7 @@ pytestmark = pytest.mark.slow
 
 def test_every_output_is_there_and_well_formed(smoke):
     run, out = smoke
-    for stage in ("record", "train", "evalrecord", "score", "evaluate"):
+    for stage in ("record", "train", "calibrate", "mutate", "evalrecord", "score", "evaluate"):
         assert (run / ".stages" / f"{stage}.json").is_file()
         assert stage in out
     episodes = pd.read_parquet(run / "episodes.parquet")
@@ -60,7 +60,7 @@ def test_a_rerun_skips_every_finished_stage(smoke):
     run, _ = smoke
     code, out, err = marmot("benchmark", "--preset", "smoke", "--out", str(run))
     assert code == 0, err
-    assert all(f"{stage:>12}: cached" in out for stage in ("record", "train", "evalrecord", "score", "evaluate"))
+    assert all(f"{stage:>12}: cached" in out for stage in ("record", "train", "calibrate", "mutate", "evalrecord", "score", "evaluate"))
 
 
 def test_metrics_are_recomputed_from_the_two_tables_alone(smoke):
@@ -155,3 +155,39 @@ def test_an_interrupted_scoring_resumes_and_gives_the_same_outputs(smoke, tmp_pa
     assert f"{'score':>12}: cached" not in out and f"{'evalrecord':>12}: cached" in out
     pd.testing.assert_frame_equal(pd.read_parquet(run / "scores.parquet"), scores)
     assert not parts.exists()
+
+
+def test_calibration_and_mutant_search_are_written_used_and_reported(smoke):
+    run, _ = smoke
+    calibration = json.loads((run / "calibration.json").read_text())
+    searched = {p["search"] for p in calibration["probes"]}
+    assert {"anomaly:contrast:circuit-1", "anomaly:cover_both_lines:circuit-2:curve", "mutant:original", "mutant:TCL"} <= searched
+    for a in calibration["anomalies"]:
+        assert a["role"] in ("misbehaving", "non_misbehaving") and a["laps"] >= 1
+        assert (a["oob_rate"] >= 0.8) == (a["role"] == "misbehaving") and (a["oob_rate"] <= 0.2) == (a["role"] == "non_misbehaving")
+    # the 'auto' contrast drive of the preset uses what calibration found for its circuit, or is not driven
+    episodes = pd.read_parquet(run / "episodes.parquet")
+    for circuit in ("circuit-1", "circuit-2"):
+        found = {a["setting"] for a in calibration["anomalies"] if (a["kind"], a["circuit"], a["role"]) == ("contrast", circuit, "misbehaving")}
+        driven = set(episodes[(episodes["circuit"] == circuit) & (episodes["anomaly"] == "contrast")]["severity"])
+        assert driven == {"3"} | found
+    index = json.loads((run / "models" / "index.json").read_text())
+    for m in calibration["mutants"]:
+        assert m["operator"] == "TCL" and m["killed"] == (m["role"] == "misbehaving") and m["seeds"] == 2
+        members = [e for e in index if e["operator"] == "TCL" and e["parameter"] == m["parameter"]]
+        assert {e["mutant_set"] for e in members} == {m["role"]} and "Mutant search" in (run / "models" / m["models"][0] / "README.md").read_text()
+    assert "## Frontier (calibration and mutant search)" in (run / "report.md").read_text() and (run / "plots" / "frontier.png").is_file()
+
+
+def test_an_interrupted_calibration_resumes_and_gives_the_same_file(smoke, tmp_path):
+    run, _ = smoke
+    copy = tmp_path / "run"
+    shutil.copytree(run, copy)
+    before = (copy / "calibration.json").read_text()
+    probes = json.loads(before)["probes"]  # as if calibration was cut off after its first probe: the rest is driven again
+    assert probes[0]["search"].startswith("anomaly:")
+    (copy / "calibration.json").write_text(json.dumps({"anomalies": [], "mutants": [], "probes": probes[:1]}))
+    for command in ("calibrate", "mutate"):
+        code, _, err = marmot(command, "--run", str(copy), "--preset", "smoke")
+        assert code == 0, err[-2000:]
+    assert json.loads((copy / "calibration.json").read_text()) == json.loads(before)

@@ -87,7 +87,7 @@ def test_an_environmental_kind_is_a_registry_entry():
 def test_a_mutation_operator_is_a_registry_entry():
     """A new DeepCrime operator: one registered function of (parameter, inputs, labels, fit, rng)."""
 
-    @operator("HBS", parameter="count")
+    @operator("HBS", parameter="count", weak=64, strong=1024)  # the mutant search bisects 64..1024
     def change_batch_size(size, inputs, labels, fit, rng, steering):
         return inputs, labels, FitConfig(**{**vars(fit), "batch_size": int(size)})
 

@@ -100,7 +100,7 @@ def test_drive_expert_json():
     (["record", "--preset", "nope", "--out", "{tmp}/x"], "unknown preset 'nope'"),
     (["drive", "--model", "expert", "--circuit", "circuit-9"], "unknown circuit 'circuit-9'"),
     (["drive", "--model", "expert", "--circuit", "circuit-1", "--anomaly", "smog:1"], "unknown anomaly 'smog'"),
-    (["drive", "--model", "expert", "--circuit", "circuit-1", "--anomaly", "fog:9"], "severity 9 out of range"),
+    (["drive", "--model", "expert", "--circuit", "circuit-1", "--anomaly", "fog:11"], "severity 11.0 out of range"),
     (["record", "--preset", "{tmp}/bad.yaml", "--out", "{tmp}/y"], "unknown circuit 'moon'"),
     (["record", "--preset", "smoke", "--out", "/proc/marmot-run"], "not writable"),
     (["bench", "gpu"], "invalid choice"),

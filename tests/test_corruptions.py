@@ -3,7 +3,7 @@ import cv2
 import numpy as np
 import pytest
 
-from marmot_hub.sim.corruptions import CORRUPTIONS, corrupt, num_severities
+from marmot_hub.sim.corruptions import CORRUPTIONS, PAPER_LEVELS, corrupt, max_severity, parameters
 
 RANDOM = ("gaussian_noise", "shot_noise", "impulse_noise", "speckle_noise", "fog", "spatter")
 # Only their weakest and strongest levels are compared: nearest-neighbour pixelation is not
@@ -30,15 +30,15 @@ def test_names_and_levels():
     assert CORRUPTIONS == (
         "gaussian_noise", "shot_noise", "impulse_noise", "defocus_blur", "fog", "brightness",
         "contrast", "pixelate", "jpeg", "speckle_noise", "gaussian_blur", "spatter", "saturate")
-    # The paper's severities run 0..5 (SPEC section 11).
-    assert all(num_severities(kind) == 6 for kind in CORRUPTIONS)
+    # The paper's severities run 0..5 (SPEC section 11); past them each kind extends to its cap.
+    assert PAPER_LEVELS == 5 and all(max_severity(kind) >= 6 for kind in CORRUPTIONS)
 
 
 @pytest.mark.parametrize("kind", CORRUPTIONS)
 def test_output_and_monotone_severity(kind, image):
     before = image.copy()
     diffs = []
-    for severity in range(num_severities(kind)):
+    for severity in range(PAPER_LEVELS + 1):
         level = []
         for seed in range(4):  # the same seeds at every level
             out = corrupt(image, kind, severity, np.random.default_rng(seed))
@@ -101,9 +101,10 @@ def test_shot_noise_is_poisson():
 
 @pytest.mark.parametrize(("args", "bad"), [
     (("fog2", 0), "fog2"),
-    (("fog", 6), "6"),
+    (("fog", 10.5), "10.5"),
+    (("contrast", 6.5), "6.5"),
     (("fog", -1), "-1"),
-    (("fog", 1.0), "1.0"),
+    (("fog", "2"), "'2'"),
 ])
 def test_bad_kind_or_severity(image, args, bad):
     with pytest.raises(ValueError, match="valid") as err:
@@ -120,3 +121,20 @@ def test_bad_image(bad):
     with pytest.raises(ValueError, match="uint8") as err:
         corrupt(bad, "fog", 0, np.random.default_rng(0))
     assert str(bad.shape) in str(err.value) or str(bad.dtype) in str(err.value)
+
+
+def test_continuous_severity_interpolates_and_extends_to_the_cap():
+    assert parameters("gaussian_noise", 3) == 0.18 and parameters("fog", 4) == (2.5, 1.5)  # the reference's levels
+    assert parameters("gaussian_noise", 2.5) == pytest.approx(0.15)  # halfway between 0.12 and 0.18
+    assert parameters("gaussian_noise", 7) == pytest.approx(0.62)  # level 5's step (+0.12) goes on
+    assert parameters("contrast", max_severity("contrast")) == pytest.approx(0.0)  # a flat image: contrast's cap
+    assert parameters("jpeg", max_severity("jpeg")) == 1 and isinstance(parameters("jpeg", 5.5), int)
+    assert isinstance(parameters("defocus_blur", 7.3)[0], int)  # a disk radius stays whole
+    assert parameters("spatter", 3.4)[5] == 0 and parameters("spatter", 3.6)[5] == 1  # mud: the nearest level's
+
+
+@pytest.mark.parametrize("kind", [k for k in CORRUPTIONS if k not in NOT_MONOTONE])
+def test_past_level_five_changes_the_image_more(kind, image):
+    diffs = [np.mean([mad(corrupt(image, kind, s, np.random.default_rng(seed)), image) for seed in range(3)])
+             for s in (2.5, max_severity(kind))]
+    assert diffs[1] > diffs[0], diffs

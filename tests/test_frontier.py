@@ -2,6 +2,7 @@
 
 from math import comb
 
+import numpy as np
 import pytest
 
 from marmot_hub.frontier import Bisection, frontier_intensities, killed, one_sided_fisher
@@ -33,9 +34,11 @@ def test_bisection_finds_the_weakest_value_of_a_monotone_toy():
 
     search = Bisection(fails, weak=0.0, strong=1.0, steps=6)
     weakest, strongest_not = search.run()
-    assert strongest_not < 0.37 <= weakest and weakest - strongest_not == pytest.approx(1 / 64)
-    assert len(calls) == len(set(calls)) == 8  # the two ends, then one probe per step
-    assert search.run() == (weakest, strongest_not) and len(calls) == 8  # probes are remembered
+    assert strongest_not < 0.37 <= weakest and weakest - strongest_not == pytest.approx(1 / 64, abs=2e-3)  # 3 digits
+    assert len(calls) == len(set(calls)) == 7  # the strong end, then one probe per step (a probe above the weak end failed)
+    assert search.run() == (weakest, strongest_not) and len(calls) == 7  # probes are remembered
+    calls.clear()
+    assert Bisection(fails, weak=0.4, strong=1.0, steps=2).run() == (0.4, None) and calls == [1.0, 0.7, 0.55, 0.4]
 
 
 def test_bisection_on_a_log_scale_and_at_the_caps():
@@ -49,3 +52,96 @@ def test_frontier_intensities_from_measured_rates():
     assert frontier_intensities({1: 0.0, 2: 0.1, 3: 0.5, 4: 0.9, 5: 1.0}) == (4, 2)
     assert frontier_intensities({1: 0.0, 2: 0.3}) == (None, 1)
     assert frontier_intensities({1: 0.9, 2: 1.0}) == (1, None)
+
+
+def test_integer_bisection_stops_at_neighbours():
+    calls = []
+
+    def killed_at(epochs):
+        calls.append(epochs)
+        return epochs <= 3  # fewer epochs: more harm
+
+    assert Bisection(killed_at, weak=11, strong=1, steps=10, integer=True).run() == (3, 4)
+    assert all(float(c).is_integer() for c in calls) and len(calls) == len(set(calls))
+
+
+def test_probe_laps_stop_once_the_verdict_cannot_change():
+    from marmot_hub.frontier.probes import kill_decided, sample_laps
+
+    driven = []
+
+    def lap(i, outcome):
+        driven.append(i)
+        return outcome
+
+    assert sample_laps(lambda i: lap(i, 40), 5) == [40] * 4  # 4 of 5 OOB is >= 0.8 whatever the fifth gives
+    driven.clear()
+    assert sample_laps(lambda i: lap(i, None if i % 2 else 40), 5) == [40, None, 40, None]  # between the levels
+    # a mutant with 0 of 8 OOB laps so far cannot be killed by the rest against an original with 0 of 8
+    assert sample_laps(lambda i: None, 8, kill_decided(8, 0, 8, 0.05)) == [None] * 5
+    assert sample_laps(lambda i: 50, 8, kill_decided(8, 0, 8, 0.05)) == [50] * 4  # 4 of 8 is already significant
+
+
+def test_placements_find_the_sharpest_curve_and_the_straightest_stretch():
+    from marmot_hub.case_studies import get_case_study
+    from marmot_hub.frontier.calibration import placement_position
+    from marmot_hub.sim.circuits import SPACING
+    from marmot_hub.sim.environment import VIEW_AHEAD
+
+    world = get_case_study("leorover").world
+    for name in ("circuit-1", "circuit-2"):
+        circuit = world.circuit(name)
+        bend = {}
+        for placement in ("curve", "straight"):
+            seen = round((placement_position(circuit, 0.8, placement) * circuit.length - VIEW_AHEAD) / SPACING)
+            bend[placement] = np.abs(circuit.curvature[np.arange(seen, seen + 200) % len(circuit.curvature)]).mean()
+        assert bend["curve"] > 1.5 * bend["straight"], bend  # circuit-1 bends everywhere: no true straight
+
+
+def test_auto_settings_come_from_calibration_or_are_not_driven():
+    from marmot_hub.errors import MarmotError
+    from marmot_hub.record import CorruptionDrives, EnvironmentalDrives, EvaluationRecording, plan_evaluation
+
+    class Index:
+        driving_model, entries = "leorover-dnn", []
+
+    cfg = EvaluationRecording(circuits=["circuit-1", "circuit-2"], threshold=0,
+                              external_filter=CorruptionDrives(1, {"fog": ["auto", 2.0]}, {}),
+                              external_environmental=EnvironmentalDrives(1, 0.3, ["fork:auto:straight"], []))
+    calibrated = [{"kind": "fog", "circuit": "circuit-1", "role": "misbehaving", "setting": "6.5"},
+                  {"kind": "fork", "circuit": "circuit-2", "role": "misbehaving", "placement": "curve", "setting": "0:0.2:right"},
+                  {"kind": "fork", "circuit": "circuit-2", "role": "misbehaving", "placement": "straight", "setting": "0.5:0.6:right"}]
+    plan = plan_evaluation(cfg, Index(), calibrated)
+    assert [d.severity for d in plan["external_filter-circuit-1"]] == ["6.5", "2"]
+    assert [d.severity for d in plan["external_filter-circuit-2"]] == ["2"]  # no fog frontier there: not driven
+    assert [d.severity for d in plan["external_environmental-circuit-2"]] == ["0.5:0.6:right"]
+    assert "external_environmental-circuit-1" not in plan
+    with pytest.raises(MarmotError, match="marmot calibrate"):
+        plan_evaluation(cfg, Index(), None)
+
+
+def test_mutation_parameters_may_be_auto_but_nothing_else_textual():
+    from marmot_hub.errors import MarmotError
+    from marmot_hub.training.mutations import OPERATORS, Mutation
+
+    assert Mutation("TUD", "auto").parameter == "auto"
+    with pytest.raises(MarmotError, match="number or 'auto'"):
+        Mutation("TUD", "most")
+    for op in OPERATORS.values():  # every operator's search range is valid for it, from harmless to strong
+        assert op.check(op.strong) is None and (op.weak is None or op.check(op.weak) is None)
+
+
+def test_searched_mutants_are_left_to_the_search_and_every_preset_loads():
+    from marmot_hub.case_studies import get_case_study
+    from marmot_hub.record import load_preset
+    from marmot_hub.training.recipes import load_recipe
+    from marmot_hub.training.zoo import plan_zoo
+
+    case = get_case_study("leorover")
+    for preset in case.presets:
+        load_preset(preset, case).calibration.check(preset)
+        recipe = load_recipe("mutants", preset, case)
+        planned = {(s.mutation.operator, s.mutation.parameter) for s in plan_zoo(preset, case) if s.mutation}
+        explicit = {(m.operator, m.parameter) for m in recipe.misbehaving + recipe.non_misbehaving if m.parameter != "auto"}
+        assert planned == explicit and recipe.search.laps >= 1
+    assert {m.operator for m in load_recipe("mutants", "paper", case).misbehaving} == {"HLR", "TAN", "TCL", "TUD", "TRD", "HNE"}

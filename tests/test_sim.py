@@ -183,7 +183,7 @@ def test_environmental_anomalies_are_in_the_world(kind):
 
 
 def test_bad_anomaly_names_and_severities_are_refused():
-    for text in ["smoke:1", "fog:6", "fog:-1", "fog:x", "fork:1.5", "fork:0.5:0.2:middle"]:
+    for text in ["smoke:1", "fog:10.5", "fog:-1", "fog:x", "fork:1.5", "fork:0.5:0.2:middle"]:
         with pytest.raises(MarmotError):
             WORLD.parse_anomaly(text)
     with pytest.raises(MarmotError, match="valid: train-1"):

@@ -116,6 +116,11 @@ class CaseStudy(draccus.ChoiceRegistry, abc.ABC):
             "oob": {"dtype": "bool", "shape": (1,), "names": None},
         }
 
+    def paper_severities(self, kind: str, role: str) -> tuple[int, ...]:
+        """The severities the paper drove a corruption at for a set (misbehaving / non_misbehaving);
+        () where the paper has none."""
+        return ()
+
     def describe(self) -> dict:
         """What `marmot case-studies --json` lists."""
         return {"name": self.name, "title": self.title, "fps": self.fps, "image_shape": list(self.image_shape),

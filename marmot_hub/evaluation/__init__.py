@@ -44,7 +44,8 @@ def _finite(obj):
 def evaluate_run(run: Path, monitors: list[str] = ()) -> dict:
     """metrics.json, plots and report.md of a scored run; `monitors` (module:factory) are scored
     first on the run's existing episodes and evaluated beside the others."""
-    from marmot_hub.evaluation.plots import cost_bars, nominal_distributions, reaction_curves, roc_pr_curves
+    from marmot_hub.evaluation.plots import cost_bars, frontier_curves, nominal_distributions, reaction_curves, roc_pr_curves
+    from marmot_hub.frontier.probes import CalibrationFile
     from marmot_hub.evaluation.protocol import Evaluation, metrics_of
     from marmot_hub.evaluation.report import render_report
 
@@ -65,8 +66,11 @@ def evaluate_run(run: Path, monitors: list[str] = ()) -> dict:
              *roc_pr_curves(ev, plots_dir)]
     if metrics["cost"]:
         plots.append(cost_bars(metrics["cost"], case.fps, plots_dir))
+    calibration = CalibrationFile(run).read() if CalibrationFile(run).path.is_file() else None
+    if calibration and calibration["probes"]:
+        plots.append(frontier_curves(calibration, plots_dir))
     tmp = run / ".report.md.tmp"
-    tmp.write_text(render_report(metrics, plots, run, case))
+    tmp.write_text(render_report(metrics, plots, run, case, calibration))
     tmp.replace(run / "report.md")
     return metrics
 

@@ -106,3 +106,33 @@ def cost_bars(cost: list[dict], fps: int, out: Path) -> Path:
     ax.tick_params(axis="x", rotation=45)
     ax.legend()
     return _save(fig, out / "cost.png")
+
+
+def frontier_curves(calibration: dict, out: Path) -> Path:
+    """OOB rate of the original model against anomaly intensity per kind (a panel per circuit and
+    group), and of the mutants against their parameter: what calibration and the mutant search probed."""
+    curves: dict[tuple[str, str], dict[str, list]] = {}
+    for p in calibration["probes"]:
+        part = p["search"].split(":")
+        if part[0] == "anomaly":
+            panel, label = (part[2], "environmental" if len(part) > 3 else "filter"), ":".join([part[1], *part[3:]])
+        elif part[1] != "original":
+            panel, label = ("mutants", "parameter"), part[1]
+        else:
+            continue
+        curves.setdefault(panel, {}).setdefault(label, []).append((p["value"], p["oob_rate"]))
+    panels = sorted(curves)
+    fig, axes = plt.subplots(1, max(1, len(panels)), figsize=(5 * max(1, len(panels)), 4), squeeze=False)
+    for ax, panel in zip(axes[0], panels):
+        colors = _colors(sorted(curves[panel]))
+        for label, points in sorted(curves[panel].items()):
+            xs, ys = zip(*sorted(points))
+            ax.plot(xs, ys, marker="o", ms=3, label=label, color=colors[label])
+        ax.axhline(0.8, color="tab:red", ls=":", lw=1)
+        ax.axhline(0.2, color="tab:green", ls=":", lw=1)
+        ax.set(title=" ".join(panel), xlabel="intensity (corruption severity; environmental 0-1)" if panel[0] != "mutants"
+               else "mutation parameter", ylabel="OOB rate of probe laps", ylim=(-0.05, 1.05))
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=6, loc="center left", bbox_to_anchor=(1.0, 0.5))
+    fig.suptitle("Frontier: OOB rate against intensity (red: misbehaving level, green: non-misbehaving)")
+    return _save(fig, out / "frontier.png")

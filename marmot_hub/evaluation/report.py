@@ -43,7 +43,7 @@ def _count(counts: pd.DataFrame, circuit, group, misbehaved) -> int:
     return int(c["episodes"].sum())
 
 
-def render_report(metrics: dict, plots: list[Path], run: Path, case) -> str:
+def render_report(metrics: dict, plots: list[Path], run: Path, case, calibration: dict | None = None) -> str:
     results, counts = pd.DataFrame(metrics["results"]), pd.DataFrame(metrics["episodes"])
     reaction = pd.DataFrame(metrics["reaction"])
     monitors = list(metrics["thresholds"])
@@ -131,5 +131,28 @@ def render_report(metrics: dict, plots: list[Path], run: Path, case) -> str:
         rows = [[c["monitor"], _fmt(c["ms_per_frame"], 3), _fmt(c["cpu_percent"], 0), _fmt(c["rss_mb"], 0)] for c in metrics["cost"]]
         out += [_table(["monitor", "ms per frame", "CPU %", "RSS MB"], rows), ""]
 
+    out += _frontier_section(calibration) if calibration else []
     out += ["## Plots", ""] + [f"![{p.stem}](plots/{p.name})" for p in plots] + [""]
     return "\n".join(out)
+
+
+def _frontier_section(calibration: dict) -> list[str]:
+    """What `marmot calibrate` and `marmot mutate` found (RUN/calibration.json)."""
+    out = ["## Frontier (calibration and mutant search)", "",
+           "Anomaly intensities where the original model leaves the road in >= 80 % of the seeded probe laps "
+           "(misbehaving) and the strongest probed where it does in <= 20 % (non-misbehaving); corruption "
+           "severities past 5 extend the paper's levels. A kind missing from a role found no such intensity.", ""]
+    rows = [[a["circuit"], a["group"], a["kind"] + "".join(f" {a[k]}" for k in ("placement", "side") if a.get(k)), a["role"],
+             f"{a['intensity']:g}", ", ".join(map(str, a.get("paper_levels", []))) or "–", f"{a['oob_rate']:.2f}", str(a["laps"])]
+            for a in calibration["anomalies"]]
+    out += [_table(["circuit", "group", "kind", "role", "intensity", "paper's severities", "OOB rate", "laps"], rows), ""]
+    if calibration["mutants"]:
+        out += ["Mutants (DeepCrime search): killed when their OOB laps are significantly more than the original's "
+                "(one-sided Fisher exact test, alpha 0.05).", ""]
+        rows = [[m["operator"], f"{m['parameter']:g}", m["role"], str(m["killed"]), f"{m['p_value']:.3g}", f"{m['oob_rate']:.2f}",
+                 f"{m['original_oob_rate']:.2f}", f"{m['steering_correlation']:.2f}",
+                 "–" if m["median_frames_to_oob"] is None else f"{m['median_frames_to_oob']:g}", str(m["seeds"])]
+                for m in calibration["mutants"]]
+        out += [_table(["operator", "parameter", "role", "killed", "p", "OOB rate", "original OOB rate",
+                        "steering corr.", "median frames to OOB", "seeds"], rows), ""]
+    return out

@@ -39,14 +39,17 @@ def killed(oob_mutant: int, laps_mutant: int, oob_original: int, laps_original: 
 @dataclass
 class Bisection:
     """The weakest parameter where a monotone predicate holds, between `weak` (expected not to
-    hold) and `strong` (the cap). `log`: bisect on a log scale (learning rates). Probes are
-    memoised in `probes`, in the order they were made."""
+    hold) and `strong` (the cap). `log`: bisect on a log scale (learning rates); `integer`: on
+    whole numbers (epochs), stopping when the two ends are neighbours. The weak end is probed
+    last, and only where every probe above it held. Probes are memoised in `probes`, in the order
+    they were made."""
 
     predicate: Callable[[float], bool]
     weak: float
     strong: float
     steps: int = 4
     log: bool = False
+    integer: bool = False
     probes: dict[float, bool] = field(default_factory=dict)
 
     def probe(self, value: float) -> bool:
@@ -55,19 +58,22 @@ class Bisection:
         return self.probes[value]
 
     def _mid(self, a: float, b: float) -> float:
-        return sqrt(a * b) if self.log else (a + b) / 2
+        mid = sqrt(a * b) if self.log else (a + b) / 2
+        return float(round(mid)) if self.integer else float(f"{mid:.3g}")  # names that read well: tud-0.52
 
     def run(self) -> tuple[float | None, float | None]:
         """(weakest value where it holds, strongest value probed where it does not): None where
         it holds nowhere up to the cap, or already at the weak end."""
         if not self.probe(self.strong):
             return None, self.strong
-        if self.probe(self.weak):
-            return self.weak, None
         lo, hi = self.weak, self.strong
         for _ in range(self.steps):
             mid = self._mid(lo, hi)
+            if mid in (lo, hi):
+                break
             lo, hi = (lo, mid) if self.probe(mid) else (mid, hi)
+        if lo == self.weak and self.probe(self.weak):  # the weak end is probed only where no probe above it held
+            return self.weak, None
         return hi, lo
 
 

@@ -219,24 +219,48 @@ _REGISTRY = {
 
 CORRUPTIONS: tuple[str, ...] = tuple(_REGISTRY)
 
+# Severity is continuous: between two reference levels every parameter is interpolated, and past
+# the last level the last step goes on linearly up to a cap, for kinds whose level 5 may not make
+# a model fail (calibration searches up to here).  The cap is where the parameter runs out of
+# range: contrast 0 (a flat image), one photon of shot noise, JPEG quality 1; 10 elsewhere.
+SEVERITY_CAP = {kind: 10.0 for kind in CORRUPTIONS} | {"shot_noise": 6.0, "contrast": 6.0, "jpeg": 7.0}
+PAPER_LEVELS = 5  # the paper's severities are 0..5
+_ROUNDED = {"defocus_blur": (0,), "jpeg": (0,)}  # integer parameters (disk radius, quality)
+_NEAREST = {"spatter": (5,)}  # discrete switches (mud) take the nearest level's value
 
-def num_severities(kind: str) -> int:
-    """Number of severity levels of ``kind`` (valid severities are 0 .. n-1)."""
+
+def max_severity(kind: str) -> float:
+    """The strongest severity of ``kind`` (reference levels are 0 .. 5, the rest extends them)."""
     if kind not in CORRUPTIONS:
         raise ValueError(f"unknown corruption {kind!r}; valid: {', '.join(CORRUPTIONS)}")
-    return len(_REGISTRY[kind][1])
+    return SEVERITY_CAP[kind]
 
 
-def corrupt(image: np.ndarray, kind: str, severity: int, rng: np.random.Generator) -> np.ndarray:
+def parameters(kind: str, severity: float):
+    """The corruption's parameter at a continuous severity; integer levels give the reference's."""
+    levels = _REGISTRY[kind][1]
+    if float(severity).is_integer() and severity < len(levels):
+        return levels[int(severity)]
+    table = np.asarray(levels, np.float64).reshape(len(levels), -1)
+    lower = min(int(severity), len(levels) - 2)
+    value = table[lower] + (severity - lower) * (table[lower + 1] - table[lower])
+    for i in _ROUNDED.get(kind, ()):
+        value[i] = max(1.0, round(value[i]))
+    for i in _NEAREST.get(kind, ()):
+        value[i] = table[min(round(severity), len(levels) - 1), i]
+    value = [int(v) if i in _ROUNDED.get(kind, ()) else float(v) for i, v in enumerate(value)]
+    return value[0] if np.ndim(levels[0]) == 0 else tuple(value)
+
+
+def corrupt(image: np.ndarray, kind: str, severity: float, rng: np.random.Generator) -> np.ndarray:
     """Return a new uint8 copy of the RGB ``image`` with corruption ``kind`` at ``severity``."""
-    n = num_severities(kind)
-    is_int = isinstance(severity, (int, np.integer)) and not isinstance(severity, bool)
-    if not (is_int and 0 <= severity < n):
-        raise ValueError(f"severity {severity!r} out of range for {kind!r}; valid: 0..{n - 1}")
+    cap = max_severity(kind)
+    is_number = isinstance(severity, (int, float, np.integer, np.floating)) and not isinstance(severity, bool)
+    if not (is_number and 0 <= severity <= cap):
+        raise ValueError(f"severity {severity!r} out of range for {kind!r}; valid: 0..{cap:g}")
     if not (isinstance(image, np.ndarray) and image.dtype == np.uint8
             and image.ndim == 3 and image.shape[2] == 3):
         got = (f"{image.dtype} array of shape {image.shape}" if isinstance(image, np.ndarray)
                else type(image).__name__)
         raise ValueError(f"image must be a uint8 array of shape (H, W, 3); got {got}")
-    func, params = _REGISTRY[kind]
-    return np.clip(func(image, params[severity], rng), 0, 255).astype(np.uint8)
+    return np.clip(_REGISTRY[kind][0](image, parameters(kind, severity), rng), 0, 255).astype(np.uint8)

@@ -40,16 +40,17 @@ class EnvironmentalKind:
     name: str
     apply: Callable[[EnvironmentalAnomaly, Placement, Floor], tuple[Box, ...]]
     length: Callable[[float], float]
+    sided: bool = True  # whether its side (left/right boundary) matters
 
 
 ENVIRONMENTAL_KINDS: dict[str, EnvironmentalKind] = {}
 
 
-def environmental(name: str, length: Callable[[float], float] = lambda intensity: 0.4):
+def environmental(name: str, length: Callable[[float], float] = lambda intensity: 0.4, sided: bool = True):
     """Decorator registering apply(anomaly, placement, floor) -> boxes as an environmental kind."""
 
     def wrap(apply):
-        ENVIRONMENTAL_KINDS[name] = EnvironmentalKind(name, apply, length)
+        ENVIRONMENTAL_KINDS[name] = EnvironmentalKind(name, apply, length, sided)
         return apply
 
     return wrap
@@ -97,7 +98,7 @@ def cover_single_line(anomaly, p, floor):
     _cover_tapes(p, floor, [p.sign])
 
 
-@environmental("cover_both_lines", length=lambda intensity: 0.4 + 1.2 * intensity)
+@environmental("cover_both_lines", length=lambda intensity: 0.4 + 1.2 * intensity, sided=False)
 def cover_both_lines(anomaly, p, floor):
     """Paper strips over both boundary tapes."""
     _cover_tapes(p, floor, [1.0, -1.0])
@@ -128,7 +129,7 @@ def fork(anomaly, p, floor):
         floor.map.polyline(floor.albedo, np.array([start, start + 1.5 * direction]), TAPE_RGB, p.circuit.tape_width)
 
 
-@environmental("intersection", length=lambda intensity: 0.8)
+@environmental("intersection", length=lambda intensity: 0.8, sided=False)
 def intersection(anomaly, p, floor):
     """A crossing road: both boundary tapes interrupted, its four boundary lines leave the road."""
     _cover_tapes(p, floor, [1.0, -1.0])
@@ -140,7 +141,7 @@ def intersection(anomaly, p, floor):
             floor.map.polyline(floor.albedo, np.array([base, base + side * reach * across]), TAPE_RGB, p.circuit.tape_width)
 
 
-@environmental("darkening", length=lambda intensity: 0.8 + 1.5 * intensity)
+@environmental("darkening", length=lambda intensity: 0.8 + 1.5 * intensity, sided=False)
 def darkening(anomaly, p, floor):
     """Lights off over a stretch of the lab."""
     dist = floor.map.distance_to(p.centre)

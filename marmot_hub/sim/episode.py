@@ -13,7 +13,7 @@ import numpy as np
 
 from marmot_hub.errors import MarmotError, unknown
 from marmot_hub.sim.circuits import Circuit, CircuitSpec, get_circuit
-from marmot_hub.sim.corruptions import CORRUPTIONS, corrupt, num_severities
+from marmot_hub.sim.corruptions import CORRUPTIONS, corrupt, max_severity
 from marmot_hub.sim.drivers import Driver, Expert, ExpertConfig, ModelDriver
 from marmot_hub.sim.environment import ENVIRONMENTAL_KINDS, EnvironmentalAnomaly, parse_environmental
 from marmot_hub.sim.render import CameraConfig, Floor, Renderer
@@ -55,7 +55,7 @@ class LabWorld:
         """model: uint8 RGB frame -> (linear, angular)."""
         return ModelDriver(model)
 
-    def corruption(self, kind: str, severity: int) -> Corruption:
+    def corruption(self, kind: str, severity: float) -> Corruption:
         return Corruption(kind, severity, self.anomaly_onset_frame)
 
     def parse_anomaly(self, text: str) -> Corruption | EnvironmentalAnomaly:
@@ -81,7 +81,7 @@ class LabWorld:
         """An evaluation drive's scenario; its start (and jitter) drawn from the episode's generator."""
         corruption, environment, start = None, (), float(rng.uniform())
         if drive.group == "external_filter":
-            corruption = self.corruption(drive.anomaly, int(drive.severity))
+            corruption = self.corruption(drive.anomaly, float(drive.severity))
         elif drive.group == "external_environmental":
             anomaly = self.environmental(f"{drive.anomaly}:{drive.severity}" if drive.severity else drive.anomaly)
             environment = (anomaly,)
@@ -115,14 +115,14 @@ class Corruption:
     """An image corruption applied to every frame from onset_frame on."""
 
     kind: str
-    severity: int
+    severity: float  # continuous: 0..5 are the paper's levels, past 5 up to the kind's cap
     onset_frame: int
 
     def __post_init__(self):
         if self.kind not in CORRUPTIONS:
             raise MarmotError(f"unknown corruption {self.kind!r}; valid: {', '.join(CORRUPTIONS)}")
-        if not 0 <= self.severity < num_severities(self.kind):
-            raise MarmotError(f"corruption {self.kind}: severity {self.severity} out of range 0..{num_severities(self.kind) - 1}")
+        if not 0 <= self.severity <= max_severity(self.kind):
+            raise MarmotError(f"corruption {self.kind}: severity {self.severity} out of range 0..{max_severity(self.kind):g}")
 
 
 @dataclass(frozen=True)
@@ -228,7 +228,7 @@ def run_episode(scenario: Scenario, driver: Driver, seed: int, world: LabWorld) 
 
 
 def parse_anomaly(text: str, onset_frame: int) -> Corruption | EnvironmentalAnomaly:
-    """`KIND:SEVERITY` for a corruption (severity 0..5, from onset_frame on), `KIND[:INTENSITY[:POSITION[:SIDE]]]`
+    """`KIND:SEVERITY` for a corruption (severity 0..5 or past it up to the kind's cap, from onset_frame on), `KIND[:INTENSITY[:POSITION[:SIDE]]]`
     for the world."""
     kind, _, rest = text.partition(":")
     if kind in ENVIRONMENTAL_KINDS:
@@ -236,9 +236,9 @@ def parse_anomaly(text: str, onset_frame: int) -> Corruption | EnvironmentalAnom
     if kind not in CORRUPTIONS:
         raise MarmotError(f"unknown anomaly {kind!r}; valid: {', '.join((*CORRUPTIONS, *ENVIRONMENTAL_KINDS))}")
     try:
-        return Corruption(kind, int(rest), onset_frame)
+        return Corruption(kind, float(rest), onset_frame)
     except ValueError:
-        raise MarmotError(f"anomaly {text!r}: expected {kind}:SEVERITY with an integer severity") from None
+        raise MarmotError(f"anomaly {text!r}: expected {kind}:SEVERITY with a number") from None
 
 
 def summary(episode: Episode) -> dict:

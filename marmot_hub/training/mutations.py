@@ -27,6 +27,9 @@ class Operator:
     mutate: Callable[[float, torch.Tensor, torch.Tensor, FitConfig, np.random.Generator, int],
                      tuple[torch.Tensor, torch.Tensor, FitConfig]]
     parameter: str  # "fraction": in (0, 1); "positive": > 0; "count": an integer >= 1
+    weak: float | None  # the mutant search's range: from a value expected to be harmless (None: the
+    strong: float  # recipe's epochs) to the strongest it tries
+    log: bool = False  # search on a log scale (learning rates)
 
     def check(self, value: float) -> str | None:
         """Why a parameter value is invalid, or None."""
@@ -38,11 +41,12 @@ class Operator:
 OPERATORS: dict[str, Operator] = {}
 
 
-def operator(name: str, parameter: str = "fraction"):
-    """Decorator registering a mutation operator under its DeepCrime name."""
+def operator(name: str, parameter: str = "fraction", weak: float | None = 0.05, strong: float = 0.95, log: bool = False):
+    """Decorator registering a mutation operator under its DeepCrime name, with the range the
+    mutant search bisects."""
 
     def wrap(mutate):
-        OPERATORS[name] = Operator(name, mutate, parameter)
+        OPERATORS[name] = Operator(name, mutate, parameter, weak, strong, log)
         return mutate
 
     return wrap
@@ -53,12 +57,12 @@ def _keep(inputs, labels, keep: np.ndarray):
     return inputs[index], labels if labels is None else labels[index]
 
 
-@operator("HLR", parameter="positive")
+@operator("HLR", parameter="positive", weak=0.002, strong=0.1, log=True)
 def change_learning_rate(lr, inputs, labels, fit, rng, steering):
     return inputs, labels, replace(fit, lr=lr)
 
 
-@operator("HNE", parameter="count")
+@operator("HNE", parameter="count", weak=None, strong=1)
 def change_epochs(epochs, inputs, labels, fit, rng, steering):
     """Train for `epochs` epochs (early stopping as before)."""
     return inputs, labels, replace(fit, epochs=int(epochs))
@@ -73,7 +77,7 @@ def reduce_training_data(rate, inputs, labels, fit, rng, steering):
 SHARP_TURN_QUANTILE = 0.75  # TUD: the samples steering hardest (top quarter of |steering|) are the sharp turns
 
 
-@operator("TUD")
+@operator("TUD", strong=0.99)
 def unbalance_training_data(rate, inputs, labels, fit, rng, steering):
     """Drop a fraction `rate` of the sharp-turn samples: the data under-represents sharp turns."""
     magnitude = labels[:, steering].abs().numpy()
@@ -81,7 +85,7 @@ def unbalance_training_data(rate, inputs, labels, fit, rng, steering):
     return (*_keep(inputs, labels, ~sharp | (rng.random(len(inputs)) >= rate)), fit)
 
 
-@operator("TAN")
+@operator("TAN", weak=0.02, strong=0.5)
 def add_input_noise(rate, masks, labels, fit, rng, steering):
     """Flip (1 - p) a fraction `rate` of the pixels of every (binary mask) input."""
     noisy = masks.clone()
@@ -103,14 +107,21 @@ def change_labels(rate, inputs, labels, fit, rng, steering):
     return inputs, noisy_labels, fit
 
 
+AUTO = "auto"  # a parameter the mutant search finds
+
+
 @dataclass
 class Mutation:
     operator: str
-    parameter: float
+    parameter: float | str  # a number, or `auto`
 
     def __post_init__(self):
         if self.operator not in OPERATORS:
             raise unknown("mutation operator", self.operator, OPERATORS)
+        if self.parameter == AUTO:
+            return
+        if isinstance(self.parameter, str):
+            raise MarmotError(f"mutation {self.operator}: parameter must be a number or 'auto', got {self.parameter!r}")
         problem = OPERATORS[self.operator].check(self.parameter)
         if problem:
             raise MarmotError(f"mutation {self.operator}: parameter is {problem}, got {self.parameter}")

@@ -7,6 +7,7 @@ import draccus
 import yaml
 
 from marmot_hub.errors import MarmotError
+from marmot_hub.frontier.mutants import MutantSearchConfig
 from marmot_hub.models import AUTOENCODERS
 from marmot_hub.training.mutations import Mutation
 from marmot_hub.training.trainer import FitConfig
@@ -37,9 +38,11 @@ class MCDropoutRecipe:
 
 @dataclass
 class MutantRecipe:
-    """DeepCrime mutants: strong parameters for the misbehaving set, milder ones for the rest."""
+    """DeepCrime mutants: strong parameters for the misbehaving set, milder ones for the rest;
+    `parameter: auto` takes the mutant search's (weakest killed, strongest not killed)."""
 
     models_per_config: int = 10
+    search: MutantSearchConfig = field(default_factory=MutantSearchConfig)
     misbehaving: list[Mutation] = field(default_factory=list)
     non_misbehaving: list[Mutation] = field(default_factory=list)
     mcdropout: bool = True  # an MC-dropout counterpart per mutant configuration

@@ -21,7 +21,7 @@ from marmot_hub.errors import MarmotError
 from marmot_hub.models import ModelIndex, build_model
 from marmot_hub.training.augment import selforacle_augment
 from marmot_hub.training.cards import write_card
-from marmot_hub.training.mutations import Mutation, apply_mutation
+from marmot_hub.training.mutations import AUTO, Mutation, apply_mutation
 from marmot_hub.training.recipes import load_recipe
 from marmot_hub.training.trainer import FitConfig, FitResult, fit
 
@@ -71,18 +71,26 @@ def plan_zoo(preset: str, case) -> list[ModelSpec]:
                            model_seed(f"{original}-mcdropout"), original))
     for mutant_set, mutations in (("misbehaving", mutants.misbehaving), ("non_misbehaving", mutants.non_misbehaving)):
         for mutation in mutations:
-            group = f"mutant-{mutation.slug}"
-            for k in range(1, mutants.models_per_config + 1):
-                specs.append(ModelSpec(f"{group}-{k}", "mutant", "mutants", config, mutants.fit,
-                                       model_seed(f"{group}-{k}"), group, mutation, mutant_set))
-            if mutants.mcdropout:
-                specs.append(ModelSpec(f"{group}-mcdropout", "mcdropout", "mutants", mc_config, mutants.fit,
-                                       model_seed(f"{group}-mcdropout"), group, mutation, mutant_set))
+            if mutation.parameter != AUTO:  # `auto` ones come from the mutant search
+                specs += mutant_specs(mutation, mutant_set, mutants, case, mcdropout=mutants.mcdropout, dropout=mcdropout.dropout)
     for kind in selforacle.kinds:
         for s in range(1, selforacle.seeds + 1):
             name = f"selforacle-{kind.lower()}" + (f"-{s}" if selforacle.seeds > 1 else "")
             specs.append(ModelSpec(name, "autoencoder", "selforacle", case.autoencoder_config(kind), selforacle.fit,
                                    model_seed(name), original, augment=selforacle.augment_fraction))
+    return specs
+
+
+def mutant_specs(mutation: Mutation, mutant_set: str | None, recipe, case, *, seeds: bool = True, mcdropout: bool = False,
+                 dropout: float = 0.1) -> list[ModelSpec]:
+    """The models of one mutant configuration: its seeds and (optionally) its MC-dropout counterpart."""
+    group, specs = f"mutant-{mutation.slug}", []
+    for k in range(1, recipe.models_per_config + 1 if seeds else 1):
+        specs.append(ModelSpec(f"{group}-{k}", "mutant", "mutants", case.driving_config(), recipe.fit,
+                               model_seed(f"{group}-{k}"), group, mutation, mutant_set))
+    if mcdropout:
+        specs.append(ModelSpec(f"{group}-mcdropout", "mcdropout", "mutants", case.driving_config(dropout=dropout, mc_dropout=True),
+                               recipe.fit, model_seed(f"{group}-mcdropout"), group, mutation, mutant_set))
     return specs
 
 
@@ -119,15 +127,16 @@ def train_model(spec: ModelSpec, data: TrainingSet) -> tuple[torch.nn.Module, Fi
     return model, fit(model, type(model).training_loss, inputs, labels, cfg, spec.seed, spec.name, augment)
 
 
-def train_zoo(preset: str, run: Path, case) -> list[dict]:
-    """Train every model of the case study's preset not yet in RUN/models; returns the index."""
+def train_models(specs: list[ModelSpec], preset: str, run: Path, case, desc: str = "train zoo",
+                 data: TrainingSet | None = None) -> list[dict]:
+    """Train the specs not yet in RUN/models (each folder complete before it is renamed into place)
+    and add them to the index, keeping its other entries; returns the specs' entries."""
     models = Path(run) / "models"
     models.mkdir(parents=True, exist_ok=True)
-    specs = plan_zoo(preset, case)
     index_file = ModelIndex(models)
+    order = [e["name"] for e in index_file.entries] if index_file.exists() else []
     index = {e["name"]: e for e in index_file.entries} if index_file.exists() else {}
-    data = None
-    for spec in tqdm(specs, desc="train zoo", unit="model"):
+    for spec in tqdm(specs, desc=desc, unit="model", leave=False):
         final = models / spec.name
         if spec.name in index and (final / "model.safetensors").is_file():
             continue
@@ -140,5 +149,11 @@ def train_zoo(preset: str, run: Path, case) -> list[dict]:
         shutil.rmtree(final, ignore_errors=True)
         os.replace(tmp, final)
         index[spec.name] = spec.index_entry(result)
-        index_file.write([index[s.name] for s in specs if s.name in index])
+        order += [spec.name] if spec.name not in order else []
+        index_file.write([index[name] for name in order])
     return [index[s.name] for s in specs]
+
+
+def train_zoo(preset: str, run: Path, case) -> list[dict]:
+    """Train every model of the case study's preset not yet in RUN/models; returns their entries."""
+    return train_models(plan_zoo(preset, case), preset, run, case)

@@ -29,6 +29,14 @@ CIRCUITS: dict[str, CircuitSpec] = {
                              dashes=(("right", 0.05, 0.22, 0.03), ("left", 0.55, 0.7, 0.025)),
                              extra_lines=((0.33, 0.42, 0.18),)),
 }
+# The severities the paper drove each corruption at (jonayerdi/marmot leorover_scripts/
+# HendrycksAnomalies{Misbehave,NoMisbehave}.csv): what calibration's frontier is compared with.
+PAPER_SEVERITIES = {
+    "brightness": ((3, 5), (2,)), "contrast": ((1, 3), (0,)), "defocus_blur": ((3, 5), (2,)), "fog": ((3, 5), (2,)),
+    "gaussian_blur": ((3, 5), (2,)), "gaussian_noise": ((1, 3), (0,)), "impulse_noise": ((3, 5), (2,)),
+    "jpeg": ((3, 5), (2,)), "pixelate": ((3, 5), (2,)), "saturate": ((3, 5), (1,)), "shot_noise": ((1, 3), (0,)),
+    "spatter": ((2, 3), (1,)), "speckle_noise": ((1, 3), (0,)),
+}
 AUTOENCODER_CROP = 40  # SelfOracle sees the frame without its top 40 rows (the far floor): 80x160
 
 
@@ -53,6 +61,9 @@ class LeoRoverCaseStudy(CaseStudy):
     @property
     def anomaly_kinds(self) -> dict[str, tuple[str, ...]]:
         return {"external_filter": CORRUPTIONS, "external_environmental": tuple(ENVIRONMENTAL_KINDS)}
+
+    def paper_severities(self, kind: str, role: str) -> tuple[int, ...]:
+        return PAPER_SEVERITIES.get(kind, ((), ()))[role == "non_misbehaving"]
 
     def driving_config(self, **changes) -> LeoRoverConfig:
         return replace(LeoRoverConfig(), **changes)

@@ -9,7 +9,13 @@ training:
 # Evaluation drives: the paper's counts (SPEC §11). Per circuit: nominal 30 + 7 threshold laps of
 # circuit-1 / 35; external filter 13 kinds x 2 severities x 2 aimed at misbehaving, 13 x 1 x 2 at
 # non-misbehaving (the paper's severities); environmental 9 + 9; internal 5 drives per mutant
-# configuration (3 operators x 2 parameters per set). Outcomes decide the sets (see the report).
+# configuration (6 searched operators, one configuration per set). Outcomes decide the sets (see
+# the report). Beside the paper's severities, every corruption is also driven at its calibrated
+# intensity (`auto`), and every environmental kind where calibration placed it.
+calibration:
+  laps: 10
+  steps: 4
+  probe_laps: 0.5
 evaluation:
   circuits: [circuit-1, circuit-2]
   laps: 1.0
@@ -17,19 +23,21 @@ evaluation:
   nominal: {circuit-1: 30, circuit-2: 35}
   external_filter:
     repeats: 2
-    misbehaving: {brightness: [3, 5], contrast: [1, 3], defocus_blur: [3, 5], fog: [3, 5], gaussian_blur: [3, 5],
-                  gaussian_noise: [1, 3], impulse_noise: [3, 5], jpeg: [3, 5], pixelate: [3, 5], saturate: [3, 5],
-                  shot_noise: [1, 3], spatter: [2, 3], speckle_noise: [1, 3]}
-    non_misbehaving: {brightness: [2], contrast: [0], defocus_blur: [2], fog: [2], gaussian_blur: [2], gaussian_noise: [0],
-                      impulse_noise: [2], jpeg: [2], pixelate: [2], saturate: [1], shot_noise: [0], spatter: [1],
-                      speckle_noise: [0]}
+    misbehaving: {brightness: [3, 5, auto], contrast: [1, 3, auto], defocus_blur: [3, 5, auto], fog: [3, 5, auto], gaussian_blur: [3, 5, auto],
+                  gaussian_noise: [1, 3, auto], impulse_noise: [3, 5, auto], jpeg: [3, 5, auto], pixelate: [3, 5, auto], saturate: [3, 5, auto],
+                  shot_noise: [1, 3, auto], spatter: [2, 3, auto], speckle_noise: [1, 3, auto]}
+    non_misbehaving: {brightness: [2, auto], contrast: [0, auto], defocus_blur: [2, auto], fog: [2, auto], gaussian_blur: [2, auto], gaussian_noise: [0, auto],
+                      impulse_noise: [2, auto], jpeg: [2, auto], pixelate: [2, auto], saturate: [1, auto], shot_noise: [0, auto], spatter: [1, auto],
+                      speckle_noise: [0, auto]}
   external_environmental:
     repeats: 1
     lead: 0.3
     misbehaving: ["cover_single_line:1.0:0.25:right", "cover_both_lines:1.0:0.25:left", "cover_both_lines:1.0:0.6:left",
                   "intersection:1.0:0.25:right", "fork:1.0:0.25:right", "fork:1.0:0.25:left", "darkening:1.0:0.25:left",
-                  "obstacle:1.0:0.25:right", "flashlight:1.0:0.25:right"]
+                  "obstacle:1.0:0.25:right", "flashlight:1.0:0.25:right", "cover_single_line:auto", "cover_both_lines:auto",
+                  "flashlight:auto", "fork:auto", "intersection:auto", "darkening:auto", "obstacle:auto"]
     non_misbehaving: ["flashlight:1.0:0.6:left", "flashlight:0.3:0.25:left", "cover_single_line:0.6:0.6:left",
                       "cover_single_line:0.3:0.25:left", "obstacle:0.6:0.6:right", "darkening:0.6:0.6:left",
-                      "fork:0.3:0.6:left", "intersection:0.3:0.6:left", "cover_both_lines:0.3:0.6:right"]
+                      "fork:0.3:0.6:left", "intersection:0.3:0.6:left", "cover_both_lines:0.3:0.6:right", "cover_single_line:auto",
+                      "cover_both_lines:auto", "flashlight:auto", "fork:auto", "intersection:auto", "darkening:auto", "obstacle:auto"]
   internal_per_config: 5

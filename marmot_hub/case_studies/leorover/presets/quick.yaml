@@ -1,4 +1,4 @@
-# quick: the default demo, meaningful results in <= 15 min on 2 CPU cores
+# quick: the default demo, meaningful results in <= 20 min on 2 CPU cores (calibration and mutant search included)
 training:
   circuits: [train-1, train-2]
   episodes_per_circuit: 6
@@ -6,11 +6,17 @@ training:
   perturb_rate: 0.3
   start_lateral: 0.15
   start_heading: 0.3
-# Evaluation drives (paper §4.2), fewer than the paper's so that the whole demo fits in 15 min.
-# Of the paper's corruption severities only contrast makes our driving model leave the road
-# (contrast 3 on circuit-1; 4 and 5 on both circuits): contrast 5 is added to the drives aimed at
-# the misbehaving set so that both circuits can fill that cell. Environmental anomalies at the
-# sharp curve a quarter lap in tend to make the model fail, on the straight at 0.6 less so.
+# Anomaly intensities are calibrated (`marmot calibrate`, paper §4.2: the rover's were chosen by
+# trying them): `auto` takes, per circuit, the weakest intensity that made the original model leave
+# the road in >= 80 % of the probe laps (misbehaving) or the strongest probed where it did in <= 20 %
+# (non-misbehaving); a kind calibration found no such intensity for is not driven. Environmental
+# kinds are calibrated on the circuit's sharpest curve and its straightest stretch, on each side of
+# the road where the kind has one; `kind:auto` takes the first placement (curve, then straight;
+# left, then right) that found one.
+calibration:
+  laps: 3
+  steps: 2
+  probe_laps: 0.5
 evaluation:
   circuits: [circuit-1, circuit-2]
   laps: 1.0
@@ -18,12 +24,14 @@ evaluation:
   nominal: {circuit-1: 3, circuit-2: 3}
   external_filter:
     repeats: 1
-    misbehaving: {contrast: [3, 5], fog: [5], pixelate: [5], gaussian_noise: [3]}
-    non_misbehaving: {brightness: [2], jpeg: [2]}
+    misbehaving: {gaussian_noise: [auto], shot_noise: [auto], impulse_noise: [auto], defocus_blur: [auto], fog: [auto],
+                  brightness: [auto], contrast: [auto], pixelate: [auto], jpeg: [auto], speckle_noise: [auto],
+                  gaussian_blur: [auto], spatter: [auto], saturate: [auto]}
+    non_misbehaving: {gaussian_noise: [auto], contrast: [auto], pixelate: [auto], fog: [auto]}
   external_environmental:
     repeats: 1
     lead: 0.3
-    misbehaving: ["cover_both_lines:1.0:0.25:left", "intersection:1.0:0.25:right", "fork:1.0:0.25:right",
-                  "darkening:1.0:0.25:left"]
-    non_misbehaving: ["flashlight:1.0:0.6:left", "cover_single_line:0.6:0.6:left", "obstacle:0.6:0.6:right"]
+    misbehaving: ["cover_single_line:auto", "cover_both_lines:auto", "flashlight:auto", "fork:auto", "intersection:auto",
+                  "darkening:auto", "obstacle:auto"]
+    non_misbehaving: ["flashlight:auto:straight", "cover_single_line:auto:straight", "obstacle:auto:straight"]
   internal_per_config: 1

@@ -6,6 +6,14 @@ training:
   perturb_rate: 0.3
   start_lateral: 0.15
   start_heading: 0.3
+# Calibration of two kinds on one placement, with one probe lap per intensity: the stage runs, cheaply.
+calibration:
+  laps: 1
+  steps: 1
+  probe_laps: 0.5
+  corruptions: [contrast]
+  environmental: [cover_both_lines]
+  placements: [curve]
 # Evaluation drives (paper §4.2), a handful of each group; each episode is filed by its outcome.
 evaluation:
   circuits: [circuit-1, circuit-2]
@@ -14,7 +22,7 @@ evaluation:
   nominal: {circuit-1: 1, circuit-2: 1}
   external_filter:
     repeats: 1
-    misbehaving: {contrast: [3]}
+    misbehaving: {contrast: [3, auto]}
     non_misbehaving: {fog: [2]}
   external_environmental:
     repeats: 1

@@ -1,0 +1,162 @@
+"""`marmot calibrate`: the intensity of every anomaly kind at the frontier of the original model.
+
+For each evaluation circuit, each corruption and each environmental kind at each placement
+(the circuit's sharpest curve or its straightest stretch, and each side of the road where the
+kind has one), the original model drives
+seeded probe laps under the anomaly; a bisection over the intensity (corruption severity 0 to
+its cap, environmental intensity 0 to 1) finds the weakest intensity that makes it leave the road
+in >= 80 % of the laps (misbehaving) and the strongest one probed where it does in <= 20 %
+(non-misbehaving). A probe is the evaluation drive itself (same start and jitter), cut to
+`probe_laps` of a lap with the corruption from its first frame: about the exposure of an
+evaluation drive, whose corruption starts 20 s into one lap.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from marmot_hub.errors import MarmotError
+from marmot_hub.frontier.probes import CalibrationFile, probe_record, probe_seed, sample_laps
+from marmot_hub.frontier.search import MISBEHAVING_RATE, Bisection, frontier_intensities
+from marmot_hub.sim.corruptions import CORRUPTIONS, PAPER_LEVELS, max_severity
+from marmot_hub.sim.environment import ENVIRONMENTAL_KINDS, VIEW_AHEAD, EnvironmentalAnomaly
+from marmot_hub.sim.circuits import SPACING
+
+PLACEMENTS = ("curve", "straight")
+SIDES = ("left", "right")  # of the driving direction; the circuits run counter-clockwise, so right is a curve's outside
+
+
+@dataclass
+class CalibrationConfig:
+    """How hard the calibration looks: probe laps per intensity and bisection steps per kind."""
+
+    laps: int = 5  # seeded probe laps per intensity (fewer where the verdict is clear early)
+    steps: int = 3  # bisection steps after the two ends
+    probe_laps: float = 0.5  # lap fraction a probe drives
+    corruptions: list[str] = field(default_factory=lambda: list(CORRUPTIONS))
+    environmental: list[str] = field(default_factory=lambda: list(ENVIRONMENTAL_KINDS))
+    placements: list[str] = field(default_factory=lambda: list(PLACEMENTS))
+    sides: list[str] = field(default_factory=lambda: list(SIDES))  # searched for kinds with a side
+
+    def check(self, where: str) -> None:
+        for name, valid, given in (("corruptions", CORRUPTIONS, self.corruptions),
+                                   ("environmental", ENVIRONMENTAL_KINDS, self.environmental),
+                                   ("placements", PLACEMENTS, self.placements), ("sides", SIDES, self.sides)):
+            bad = sorted(set(given) - set(valid))
+            if bad:
+                raise MarmotError(f"{where}: calibration.{name}: unknown {bad}; valid: {', '.join(valid)}")
+        if self.laps < 1 or not 0 < self.probe_laps <= 1:
+            raise MarmotError(f"{where}: calibration: laps must be >= 1 and probe_laps in (0, 1]")
+
+
+def placement_position(circuit, length: float, placement: str) -> float:
+    """Lap fraction where an anomaly of `length` metres lies so that the road the rover drives
+    while it sees it (from VIEW_AHEAD before it to its end) is the circuit's sharpest curve (or its
+    straightest stretch)."""
+    window = max(1, int((length + VIEW_AHEAD) / SPACING))
+    bend = np.convolve(np.pad(np.abs(circuit.curvature), (0, window), mode="wrap"), np.ones(window) / window, "valid")
+    start = int(np.argmax(bend) if placement == "curve" else np.argmin(bend)) % len(circuit.curvature)
+    return round((start * SPACING + VIEW_AHEAD) / circuit.length % 1.0, 3)
+
+
+@dataclass(frozen=True)
+class AnomalySearch:
+    """One kind on one circuit (at one placement): what a probe at an intensity drives."""
+
+    group: str
+    kind: str
+    circuit: str
+    placement: str | None = None
+    position: float | None = None
+    side: str | None = None
+
+    @property
+    def key(self) -> str:
+        return ":".join(str(p) for p in ("anomaly", self.kind, self.circuit, self.placement, self.side) if p is not None)
+
+    @property
+    def cap(self) -> float:
+        return max_severity(self.kind) if self.group == "external_filter" else 1.0
+
+    def setting(self, intensity: float) -> str:
+        """The drive's severity field: a corruption's severity, or intensity:position:side."""
+        return f"{intensity:g}" if self.group == "external_filter" else f"{intensity:g}:{self.position:g}:{self.side or 'left'}"
+
+
+def anomaly_searches(cfg: CalibrationConfig, circuits: list[str], world) -> list[AnomalySearch]:
+    searches = []
+    for circuit in circuits:
+        searches += [AnomalySearch("external_filter", kind, circuit) for kind in cfg.corruptions]
+        track = world.circuit(circuit)
+        for kind in cfg.environmental:
+            length = EnvironmentalAnomaly(kind).length
+            sides = cfg.sides if ENVIRONMENTAL_KINDS[kind].sided else [None]
+            searches += [AnomalySearch("external_environmental", kind, circuit, placement,
+                                       placement_position(track, length, placement), side)
+                         for placement in cfg.placements for side in sides]
+    return searches
+
+
+def calibrate_anomalies(run: Path, evaluation, cfg: CalibrationConfig, case, seed: int = 0) -> list[dict]:
+    """Every anomaly search of the run, written to RUN/calibration.json as it goes; returns the frontiers."""
+    from marmot_hub.models import ModelIndex, load_model
+    from marmot_hub.record import Drive
+
+    world, file = case.world, CalibrationFile(run)
+    models = Path(run) / "models"
+    original = ModelIndex(models).driving_model
+    model = load_model(models / original)
+    driver = world.model_driver(lambda frame: model.predict(frame[None])[0])
+    found = []
+    for search in tqdm(anomaly_searches(cfg, evaluation.circuits, world), desc="calibrate", unit="kind"):
+        recorded = file.probes(search.key)
+
+        def rate(intensity: float, search=search, recorded=recorded) -> float:
+            if intensity not in recorded:
+                drive = Drive(search.group, search.circuit, original, None, search.kind, search.setting(intensity))
+
+                def lap(i: int) -> int | None:
+                    lap_seed = probe_seed(seed, search.key, i)
+                    scenario = world.evaluation_scenario(evaluation, drive, np.random.default_rng(lap_seed))
+                    corruption = scenario.corruption and replace(scenario.corruption, onset_frame=0)
+                    scenario = replace(scenario, laps=cfg.probe_laps, corruption=corruption)
+                    return world.run_episode(scenario, driver, lap_seed).oob_frame
+
+                recorded[intensity] = probe_record(search.key, intensity, sample_laps(lap, cfg.laps))
+                file.add_probe(recorded[intensity])
+            return recorded[intensity]["oob_rate"]
+
+        Bisection(lambda x: rate(x) >= MISBEHAVING_RATE, 0.0, search.cap, cfg.steps).run()
+        misbehaving, non_misbehaving = frontier_intensities({x: p["oob_rate"] for x, p in recorded.items()})
+        for role, intensity in (("misbehaving", misbehaving), ("non_misbehaving", non_misbehaving)):
+            if intensity is not None:
+                found.append(_frontier_entry(search, role, intensity, recorded[intensity], case.paper_severities(search.kind, role)))
+    file.update(anomalies=found)
+    return found
+
+
+def _frontier_entry(search: AnomalySearch, role: str, intensity: float, probe: dict, paper: tuple[int, ...]) -> dict:
+    """One frontier; a corruption's `paper_level` is the paper's nearest severity for the set (its
+    weakest misbehaving one, its strongest non-misbehaving one), `paper_levels` all of them."""
+    entry = {"kind": search.kind, "group": search.group, "circuit": search.circuit, "role": role,
+             "intensity": round(intensity, 4), "setting": search.setting(round(intensity, 4))}
+    if search.group == "external_filter":
+        entry["paper_level"] = (min(paper) if role == "misbehaving" else max(paper)) if paper else None
+        entry["paper_levels"] = list(paper)
+        entry["beyond_paper"] = intensity > PAPER_LEVELS
+    else:
+        entry.update(placement=search.placement, position=search.position, side=search.side)
+    return {**entry, "oob_rate": probe["oob_rate"], "laps": probe["laps"]}
+
+
+def calibrated_setting(entries: list[dict], kind: str, circuit: str, role: str, placement: str | None = None) -> str | None:
+    """The drive setting calibration found for a kind (at a placement; the first one with that role
+    otherwise), or None where it found none."""
+    for e in entries:
+        if (e["kind"], e["circuit"], e["role"]) == (kind, circuit, role) and placement in (None, e.get("placement")):
+            return e["setting"]
+    return None

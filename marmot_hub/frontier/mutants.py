@@ -1,0 +1,171 @@
+"""`marmot mutate`: DeepCrime's search for the weakest killable parameter of each operator.
+
+For each operator whose recipe parameter is `auto`, a bisection over the operator's range trains
+`models_per_config` seeds of a configuration (into RUN/models, reused by the evaluation) and
+drives each on seeded laps of every evaluation circuit; the configuration is *killed* when its OOB
+laps are significantly more than the original model's on the same laps (one-sided Fisher exact
+test, alpha 0.05). The weakest killed configuration joins the misbehaving set, the strongest one
+probed and not killed the non-misbehaving set; their MC-dropout counterparts are trained after.
+Each configuration also gets its steering correlation with the original model on the original's
+nominal probe frames of the first circuit (a mutant that answers the same whatever it sees
+correlates ~0) and its median frames to OOB.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from marmot_hub.frontier.probes import CalibrationFile, kill_decided, probe_record, probe_seed, sample_laps
+from marmot_hub.frontier.search import ALPHA, Bisection, killed
+
+ORIGINAL = "original"
+
+
+@dataclass
+class MutantSearchConfig:
+    """How hard the mutant search looks."""
+
+    laps: int = 2  # seeded laps per seed model and evaluation circuit
+    steps: int = 3  # bisection steps after the two ends
+
+
+def _search_key(operator: str) -> str:
+    return f"mutant:{operator}"
+
+
+class MutantProber:
+    """Drives a run's models on the probe laps shared by the original and every mutant."""
+
+    def __init__(self, run: Path, evaluation, case, laps: int, seed: int):
+        from marmot_hub.models import ModelIndex
+
+        self.run, self.evaluation, self.case, self.laps, self.seed = Path(run), evaluation, case, laps, seed
+        self.original = ModelIndex(self.run / "models").driving_model
+        self.frames: list[np.ndarray] = []  # the original's probe frames on the first circuit
+
+    def laps_of(self, names: list[str]) -> list[tuple[str, str, int]]:
+        """(model, circuit, lap) in driving order: every model takes its turn on every circuit."""
+        return [(name, circuit, lap) for lap in range(self.laps) for circuit in self.evaluation.circuits for name in names]
+
+    def drive(self, name: str, circuit: str, lap: int, keep_frames: bool = False) -> int | None:
+        from marmot_hub.models import load_model
+        from marmot_hub.record import Drive
+
+        world, model = self.case.world, load_model(self.run / "models" / name)
+        lap_seed = probe_seed(self.seed, f"mutant:{circuit}", lap)
+        scenario = world.evaluation_scenario(self.evaluation, Drive("internal", circuit, name), np.random.default_rng(lap_seed))
+        episode = world.run_episode(scenario, world.model_driver(lambda frame: model.predict(frame[None])[0]), lap_seed)
+        if keep_frames and circuit == self.evaluation.circuits[0]:
+            self.frames.append(episode.frames["image"])
+        return episode.oob_frame
+
+    def steering_correlation(self, names: list[str]) -> float:
+        """Mean over the configuration's models of the Pearson correlation of their steering with
+        the original's on the original's nominal probe frames."""
+        from marmot_hub.models import load_model
+
+        frames = np.concatenate(self.frames)
+        original = load_model(self.run / "models" / self.original)
+        reference = original.predict(frames)[:, original.steering_index]
+        values = []
+        for name in names:
+            model = load_model(self.run / "models" / name)
+            steering = model.predict(frames)[:, model.steering_index]
+            values.append(0.0 if steering.std() < 1e-9 else float(np.corrcoef(reference, steering)[0, 1]))
+        return round(float(np.mean(values)), 4)
+
+
+def search_mutants(run: Path, preset: str, evaluation, case, seed: int = 0) -> list[dict]:
+    """The mutant search of every `auto` operator of the case study's preset; RUN/calibration.json
+    gets its probes and results, RUN/models the configurations it trained (chosen ones with their set)."""
+    from marmot_hub.models import ModelIndex
+    from marmot_hub.training.mutations import AUTO, OPERATORS, Mutation
+    from marmot_hub.training.recipes import load_recipe
+    from marmot_hub.training.zoo import TrainingSet, mutant_specs, train_models
+
+    recipe, mcdropout = load_recipe("mutants", preset, case), load_recipe("mcdropout", preset, case)
+    wanted = {role: {m.operator for m in getattr(recipe, role) if m.parameter == AUTO} for role in ("misbehaving", "non_misbehaving")}
+    operators = [op for op in OPERATORS if op in wanted["misbehaving"] | wanted["non_misbehaving"]]
+    if not operators:
+        return []
+    cfg: MutantSearchConfig = recipe.search
+    file, prober, data = CalibrationFile(run), MutantProber(run, evaluation, case, cfg.laps, seed), TrainingSet(run)
+    total = len(prober.laps_of(list(range(recipe.models_per_config))))
+
+    # the original's laps (as many as a configuration's): the reference of every kill test, and its frames
+    outcomes = [prober.drive(prober.original, circuit, lap, keep_frames=True)
+                for _, circuit, lap in prober.laps_of([ORIGINAL] * recipe.models_per_config)]
+    reference = probe_record(_search_key(ORIGINAL), 0, outcomes)
+    file.add_probe(reference)
+    results = []
+    for op in tqdm(operators, desc="mutant search", unit="operator"):
+        key, probes = _search_key(op), file.probes(_search_key(op))
+        operator = OPERATORS[op]
+
+        def kill(value: float, op=op, key=key, probes=probes) -> bool:
+            mutation = Mutation(op, value)
+            specs = mutant_specs(mutation, None, recipe, case)
+            if value not in probes:
+                train_models(specs, preset, run, case, desc=f"mutant {mutation.slug}", data=data)
+                turns = prober.laps_of([s.name for s in specs])
+                outcomes = sample_laps(lambda i: prober.drive(*turns[i]), total,
+                                       kill_decided(total, reference["oob"], reference["laps"], ALPHA))
+                is_killed, p = killed(sum(o is not None for o in outcomes), len(outcomes), reference["oob"], reference["laps"])
+                probes[value] = probe_record(key, value, outcomes, killed=is_killed, p_value=round(p, 6),
+                                             models=[s.name for s in specs],
+                                             steering_correlation=prober.steering_correlation([s.name for s in specs]))
+                file.add_probe(probes[value])
+            return probes[value]["killed"]
+
+        weak = operator.weak if operator.weak is not None else max(1, recipe.fit.epochs - 1)
+        integer = operator.parameter == "count"
+        killed_at, spared_at = Bisection(kill, weak, operator.strong, cfg.steps, log=operator.log, integer=integer).run()
+        for role, value in (("misbehaving", killed_at), ("non_misbehaving", spared_at)):
+            if value is not None and op in wanted[role]:
+                results.append(_result(op, role, value, probes[value], reference))
+    index = ModelIndex(Path(run) / "models")
+    chosen = {(r["operator"], r["parameter"]): r["role"] for r in results}
+    index.write([{**e, "mutant_set": chosen.get((e["operator"], e["parameter"]), e["mutant_set"])} if e["role"] == "mutant" else e
+                 for e in index.entries])
+    if recipe.mcdropout:
+        specs = [s for r in results for s in mutant_specs(Mutation(r["operator"], r["parameter"]), r["role"], recipe, case,
+                                                           seeds=False, mcdropout=True, dropout=mcdropout.dropout)]
+        train_models(specs, preset, run, case, desc="mutant mc-dropout", data=data)
+    file.update(mutants=results)
+    for probes in (file.probes(_search_key(op)) for op in operators):
+        for probe in probes.values():
+            _note_in_cards(Path(run) / "models", probe, chosen.get((probe["search"].split(":")[1], probe["value"])))
+    return results
+
+
+def _note_in_cards(models: Path, probe: dict, role: str | None) -> None:
+    """Add what the search measured of a configuration to its models' cards (replacing an earlier note)."""
+    from huggingface_hub import ModelCard
+
+    marker = "## Mutant search"
+    note = "\n".join([marker, "", f"Probed by `marmot mutate` (DeepCrime bisection): {probe['oob']} of {probe['laps']} seeded laps "
+                       f"out of bounds, p = {probe['p_value']:.3g} against the original (one-sided Fisher exact test), "
+                       f"{'killed' if probe['killed'] else 'not killed'}; steering correlation with the original "
+                       f"{probe['steering_correlation']:.2f}; frames to OOB {probe['oob_frames'] or 'none'}. "
+                       + (f"Chosen for the **{role.replace('_', '-')}** set." if role else "Not chosen for the evaluation."), ""])
+    for name in probe["models"] + [probe["models"][0].rsplit("-", 1)[0] + "-mcdropout"]:
+        path = models / name / "README.md"
+        if path.is_file():
+            card = ModelCard.load(path)
+            card.text = card.text.split(marker)[0].rstrip() + "\n\n" + note
+            tmp = path.with_name(".README.md.tmp")
+            card.save(tmp)
+            tmp.replace(path)
+
+
+def _result(op: str, role: str, value: float, probe: dict, reference: dict) -> dict:
+    frames = probe["oob_frames"]
+    return {"operator": op, "parameter": value, "role": role, "killed": probe["killed"], "p_value": probe["p_value"],
+            "oob_rate": probe["oob_rate"], "original_oob_rate": reference["oob_rate"], "laps": probe["laps"],
+            "steering_correlation": probe["steering_correlation"],
+            "median_frames_to_oob": float(np.median(frames)) if frames else None, "seeds": len(probe["models"]),
+            "models": probe["models"]}
