@@ -108,9 +108,13 @@ def test_drive_expert_json():
     (["benchmark", "--case-study", "mars", "--preset", "smoke", "--out", "{tmp}/z"], "unknown case study 'mars'; valid: leorover"),
     (["drive", "--model", "{tmp}/no-model", "--circuit", "circuit-1"], "no such model folder"),
     (["drive", "--model", "expert", "--circuit", "circuit-1", "--mr", "MR9"], "unknown metamorphic relation 'MR9'"),
+    (["calibrate", "--run", "{tmp}/empty", "--preset", "smoke"], "no model index"),
+    (["mutate", "--run", "{tmp}/empty", "--preset", "smoke"], "no model index"),
+    (["record", "--preset", "{tmp}/badcal.yaml", "--out", "{tmp}/w"], "calibration.placements: unknown ['bend']"),
 ])
 def test_bad_input_exits_2_with_one_line(tmp_path, args, needle):
     (tmp_path / "bad.yaml").write_text("training:\n  circuits: [moon]\n")
+    (tmp_path / "badcal.yaml").write_text("calibration:\n  placements: [bend]\n")
     status, _, err = marmot(*[a.format(tmp=tmp_path) for a in args])
     assert status == 2
     assert needle in error_line(err)
