@@ -14,6 +14,7 @@ correlates ~0) and its median frames to OOB.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 from pathlib import Path
 
 import numpy as np
@@ -46,16 +47,24 @@ class MutantProber:
         self.run, self.evaluation, self.case, self.laps, self.seed = Path(run), evaluation, case, laps, seed
         self.original = ModelIndex(self.run / "models").driving_model
         self.frames: list[np.ndarray] = []  # the original's probe frames on the first circuit
+        self._loaded: dict = {}
+
+    def model(self, name: str):
+        """A run's model, loaded once while its laps are driven (one model in memory at a time)."""
+        from marmot_hub.models import load_model
+
+        if name not in self._loaded:
+            self._loaded = {name: load_model(self.run / "models" / name)}
+        return self._loaded[name]
 
     def laps_of(self, names: list[str]) -> list[tuple[str, str, int]]:
         """(model, circuit, lap) in driving order: every model takes its turn on every circuit."""
         return [(name, circuit, lap) for lap in range(self.laps) for circuit in self.evaluation.circuits for name in names]
 
     def drive(self, name: str, circuit: str, lap: int, keep_frames: bool = False) -> int | None:
-        from marmot_hub.models import load_model
         from marmot_hub.record import Drive
 
-        world, model = self.case.world, load_model(self.run / "models" / name)
+        world, model = self.case.world, self.model(name)
         lap_seed = probe_seed(self.seed, f"mutant:{circuit}", lap)
         scenario = world.evaluation_scenario(self.evaluation, Drive("internal", circuit, name), np.random.default_rng(lap_seed))
         episode = world.run_episode(scenario, world.model_driver(lambda frame: model.predict(frame[None])[0]), lap_seed)
@@ -63,17 +72,20 @@ class MutantProber:
             self.frames.append(episode.frames["image"])
         return episode.oob_frame
 
+    @cached_property
+    def reference(self) -> tuple[np.ndarray, np.ndarray]:
+        """The original's nominal probe frames of the first circuit and its steering on them."""
+        frames = np.concatenate(self.frames)
+        original = self.model(self.original)
+        return frames, original.predict(frames)[:, original.steering_index]
+
     def steering_correlation(self, names: list[str]) -> float:
         """Mean over the configuration's models of the Pearson correlation of their steering with
         the original's on the original's nominal probe frames."""
-        from marmot_hub.models import load_model
-
-        frames = np.concatenate(self.frames)
-        original = load_model(self.run / "models" / self.original)
-        reference = original.predict(frames)[:, original.steering_index]
+        frames, reference = self.reference
         values = []
         for name in names:
-            model = load_model(self.run / "models" / name)
+            model = self.model(name)
             steering = model.predict(frames)[:, model.steering_index]
             values.append(0.0 if steering.std() < 1e-9 else float(np.corrcoef(reference, steering)[0, 1]))
         return round(float(np.mean(values)), 4)
