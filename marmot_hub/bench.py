@@ -17,23 +17,31 @@ def _rate(count: int, fn) -> float:
 
 
 def bench_sim(case, frames: int = 3000) -> dict:
-    """Render, corruption and end-to-end recording throughput of a case study's world on one core."""
+    """Render, anomaly and end-to-end recording throughput of a case study's world on one core."""
     from marmot_hub.datasets import EpisodeAnnotation, EpisodeWriter
-    from marmot_hub.sim.corruptions import CORRUPTIONS, corrupt
-    from marmot_hub.sim.episode import Scenario, build_world
+    from marmot_hub.sim.corruptions import corrupt
 
     cv2.setNumThreads(1)
     world, track = case.world, case.evaluation_tracks[0]
-    circuit, renderer = build_world(Scenario(track), world)
+    circuit, renderer = world.build_world(world.scenario(track))
     rng = np.random.default_rng(0)
     poses = [circuit.pose_at(s) for s in np.linspace(0, circuit.length, frames, endpoint=False)]
     renderer.render(poses[0], rng)
     result = {"render_fps": _rate(frames, lambda: [renderer.render(p, rng) for p in poses])}
     images = [renderer.render(p, rng) for p in poses[::15]]
-    result["corruption_fps"] = {
-        kind: _rate(len(images), lambda kind=kind: [corrupt(im, kind, 3, rng) for im in images]) for kind in CORRUPTIONS
-    }
-    scenario = Scenario(track, laps=1.0)
+    if "external_filter" in case.anomaly_kinds:
+        result["corruption_fps"] = {
+            kind: _rate(len(images), lambda kind=kind: [corrupt(im, kind, 3, rng) for im in images])
+            for kind in case.anomaly_kinds["external_filter"]
+        }
+    if world.weather_kinds:  # weather is rendered in the world: each kind's render rate over the run's clock
+        result["weather_render_fps"] = {}
+        for kind in world.weather_kinds:
+            _, weathered = world.build_world(world.scenario(track, [kind]))
+            weathered.render(poses[0], rng)
+            result["weather_render_fps"][kind] = _rate(
+                frames, lambda r=weathered: [r.render(p, rng, i / case.fps) for i, p in enumerate(poses)])
+    scenario = world.scenario(track, laps=1.0)
     episode = world.run_episode(scenario, world.expert(), 0)
     result["episode_fps"] = _rate(episode.num_frames, lambda: world.run_episode(scenario, world.expert(), 0))
     annotation = EpisodeAnnotation(case.name, "bench", track, episode.num_frames, "expert", 0)
@@ -51,10 +59,8 @@ def bench_sim(case, frames: int = 3000) -> dict:
 
 def _frames(case, count: int) -> np.ndarray:
     """`count` camera frames around the case study's first evaluation track."""
-    from marmot_hub.sim.episode import Scenario, build_world
-
-    rng = np.random.default_rng(0)
-    circuit, renderer = build_world(Scenario(case.evaluation_tracks[0]), case.world)
+    rng, world = np.random.default_rng(0), case.world
+    circuit, renderer = world.build_world(world.scenario(case.evaluation_tracks[0]))
     return np.stack([renderer.render(circuit.pose_at(s), rng) for s in np.linspace(0, circuit.length, count, endpoint=False)])
 
 

@@ -57,7 +57,7 @@ def cmd_case_studies(args):
               f"actions {', '.join(c['action_names'])} (steering: {c['steering']}), driving model {c['driving_model']}\n"
               f"  tracks: training {', '.join(c['training_tracks'])}; evaluation {', '.join(c['evaluation_tracks'])}\n"
               + "".join(f"  {group}: {', '.join(kinds)}\n" for group, kinds in c["anomalies"].items())
-              + f"  presets: {', '.join(c['presets'])}")
+              + f"  presets: {', '.join(c['presets']) or '(none yet)'}")
 
 
 def cmd_record(args):
@@ -73,8 +73,7 @@ def cmd_record(args):
 
 def cmd_drive(args):
     from marmot_hub.case_studies import DEFAULT, get_case_study
-    from marmot_hub.sim.environment import EnvironmentalAnomaly
-    from marmot_hub.sim.episode import Scenario, summary
+    from marmot_hub.sim.episode import summary
 
     world = get_case_study(args.case_study or DEFAULT).world
     world.circuit(args.circuit)  # validates the name
@@ -82,7 +81,7 @@ def cmd_drive(args):
         from marmot_hub.monitors import get_mr
 
         get_mr(args.mr)
-    anomalies = [world.parse_anomaly(a) for a in args.anomaly]
+    scenario = world.scenario(args.circuit, args.anomaly, reverse=args.reverse, laps=args.laps)
     if args.model == "expert":
         driver = world.expert()
     else:
@@ -93,13 +92,23 @@ def cmd_drive(args):
             raise MarmotError(f"{args.model}: a {model.architecture} cannot drive; give a driving model folder")
         driver = world.model_driver(_follow_up_driver(model, args.mr, args.seed) if args.mr
                                     else lambda frame: model.predict(frame[None])[0])
-    scenario = Scenario(
-        args.circuit, reverse=args.reverse, laps=args.laps,
-        corruption=next((a for a in anomalies if not isinstance(a, EnvironmentalAnomaly)), None),
-        environment=tuple(a for a in anomalies if isinstance(a, EnvironmentalAnomaly)),
-    )
     result = summary(world.run_episode(scenario, driver, args.seed))
     print(json.dumps(result) if args.json else "\n".join(f"{k}: {v}" for k, v in result.items()))
+
+
+def cmd_view(args):
+    from marmot_hub.case_studies import DEFAULT, get_case_study
+    from marmot_hub.evaluation.plots import camera_views
+
+    case = get_case_study(args.case_study or DEFAULT)
+    world = case.world
+    world.circuit(args.circuit)
+    views = {}
+    for anomaly in [None, *args.anomaly]:
+        scenario = world.scenario(args.circuit, [anomaly] if anomaly else [], max_seconds=args.seconds)
+        views[anomaly or "no anomaly"] = world.run_episode(scenario, world.expert(), args.seed).frames["image"][-1]
+    path = camera_views(views, f"{case.name} camera on {args.circuit} after {args.seconds:g} s of the expert's drive", args.out)
+    print(path)
 
 
 def _follow_up_driver(model, mr_name: str, seed: int):
@@ -249,11 +258,21 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--laps", type=float, default=1.0)
     p.add_argument("--reverse", action="store_true", help="drive the circuit clockwise")
     p.add_argument("--anomaly", action="append", default=[], metavar="KIND:SEVERITY",
-                   help="corruption:severity (from the anomaly onset, 20 s) or environmental[:intensity[:position[:side]]]")
+                   help="LeoRover: corruption:severity (from the anomaly onset, 20 s) or environmental[:intensity[:position[:side]]]; "
+                        "Dave-2: a weather, rain|fog|snow[:percent] or daynight, for the whole drive")
     p.add_argument("--mr", help="feed the model the follow-up frame of this metamorphic relation (MR1..MR5)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_drive)
+
+    p = sub.add_parser("view", help="what the camera sees: the expert drives under each anomaly, one frame each into a PNG")
+    case_study_option(p)
+    p.add_argument("--circuit", required=True)
+    p.add_argument("--anomaly", action="append", default=[], metavar="ANOMALY", help="one panel per anomaly (as `drive` takes them)")
+    p.add_argument("--seconds", type=float, default=30.0, help="the frame shown: this long into the drive")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", required=True, type=Path, help="PNG file")
+    p.set_defaults(func=cmd_view)
 
     for name, func, text in (("calibrate", cmd_calibrate, "find each anomaly kind's intensity at the original model's frontier"),
                              ("mutate", cmd_mutate, "search each `auto` mutation operator's weakest killed parameter")):

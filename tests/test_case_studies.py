@@ -18,6 +18,7 @@ from marmot_hub.training.trainer import FitConfig
 
 PACKAGE = Path(__file__).resolve().parents[1] / "marmot_hub"
 LEOROVER_CODE = ("case_studies/leorover/", "models/leorover/")
+OTHER_CASE_STUDIES = ("case_studies/dave2/", "models/dave2/")  # their own camera facts (160x320) may repeat the numbers
 LEOROVER_FACTS = re.compile(r"\b120\b|\b160\b|10 ?FPS|leorover-dnn|circuit-[12]|train-[12]")
 
 
@@ -25,7 +26,7 @@ def test_no_leorover_constant_outside_its_case_study():
     """Camera shape, frame rate, model and circuit names live in the LeoRover code only."""
     found = []
     for file in sorted(PACKAGE.rglob("*.py")):
-        if file.relative_to(PACKAGE).as_posix().startswith(LEOROVER_CODE):
+        if file.relative_to(PACKAGE).as_posix().startswith(LEOROVER_CODE + OTHER_CASE_STUDIES):
             continue
         found += [f"{file.relative_to(PACKAGE)}:{n}: {line.strip()}" for n, line in enumerate(file.read_text().splitlines(), 1)
                   if LEOROVER_FACTS.search(line)]
@@ -34,13 +35,13 @@ def test_no_leorover_constant_outside_its_case_study():
 
 def test_leorover_facts_in_seconds_and_frames():
     case = get_case_study("leorover")
-    assert case_study_names() == ["leorover"] and case.name == "leorover"
+    assert case_study_names() == ["dave2", "leorover"] and case.name == "leorover"
     assert (case.fps, case.image_shape, case.steering_index) == (10, (120, 160, 3), 1)
     assert case.anomaly_onset_frame == 200 and case.reaction_frames == tuple(range(0, 101, 10))
     assert case.world.dt == 0.1 and case.world.camera.width == 160
     assert case.presets == ["paper", "quick", "smoke"] and case.preset_file("smoke").is_file()
     assert all(case.recipe_file(f).is_file() for f in ("driving", "ensemble", "mcdropout", "mutants", "selforacle"))
-    with pytest.raises(MarmotError, match="unknown case study 'dave9'; valid: leorover"):
+    with pytest.raises(MarmotError, match="unknown case study 'dave9'; valid: dave2, leorover"):
         get_case_study("dave9")
 
 

@@ -104,8 +104,8 @@ def test_drive_expert_json():
     (["record", "--preset", "{tmp}/bad.yaml", "--out", "{tmp}/y"], "unknown circuit 'moon'"),
     (["record", "--preset", "smoke", "--out", "/proc/marmot-run"], "not writable"),
     (["bench", "gpu"], "invalid choice"),
-    (["drive", "--case-study", "mars", "--model", "expert", "--circuit", "circuit-1"], "unknown case study 'mars'; valid: leorover"),
-    (["benchmark", "--case-study", "mars", "--preset", "smoke", "--out", "{tmp}/z"], "unknown case study 'mars'; valid: leorover"),
+    (["drive", "--case-study", "mars", "--model", "expert", "--circuit", "circuit-1"], "unknown case study 'mars'; valid: dave2, leorover"),
+    (["benchmark", "--case-study", "mars", "--preset", "smoke", "--out", "{tmp}/z"], "unknown case study 'mars'; valid: dave2, leorover"),
     (["drive", "--model", "{tmp}/no-model", "--circuit", "circuit-1"], "no such model folder"),
     (["drive", "--model", "expert", "--circuit", "circuit-1", "--mr", "MR9"], "unknown metamorphic relation 'MR9'"),
     (["calibrate", "--run", "{tmp}/empty", "--preset", "smoke"], "no model index"),
@@ -146,12 +146,14 @@ def test_recorded_frames_replay_from_the_simulator(smoke_run):
 
 def test_case_studies_lists_the_registry():
     status, out, _ = marmot("case-studies", "--json")
-    (leorover,) = json.loads(out)
+    dave2, leorover = json.loads(out)
     assert status == 0 and leorover["name"] == "leorover" and leorover["fps"] == 10
     assert leorover["image_shape"] == [120, 160, 3] and leorover["action_names"] == ["linear", "angular"]
     assert leorover["steering"] == "angular" and leorover["driving_model"] == "leorover-dnn"
     assert leorover["evaluation_tracks"] == ["circuit-1", "circuit-2"] and leorover["presets"] == ["paper", "quick", "smoke"]
     assert len(leorover["anomalies"]["external_filter"]) == 13 and len(leorover["anomalies"]["external_environmental"]) == 7
+    assert dave2["name"] == "dave2" and dave2["fps"] == 30 and dave2["image_shape"] == [160, 320, 3]
+    assert dave2["protocol"] == "per_oob_episode" and dave2["anomalies"] == {"external_environmental": ["rain", "fog", "snow", "daynight"]}
 
 
 def test_a_run_remembers_its_case_study(smoke_run, tmp_path):

@@ -8,7 +8,7 @@ import torch
 
 from marmot_hub.case_studies import get_case_study
 from marmot_hub.errors import MarmotError
-from marmot_hub.models import ARCHITECTURES, LeoRoverConfig, LeoRoverNet, SelfOracleAutoencoder, load_model
+from marmot_hub.models import ARCHITECTURES, Dave2Net, LeoRoverConfig, LeoRoverNet, SelfOracleAutoencoder, load_model
 from marmot_hub.training.augment import selforacle_augment
 from marmot_hub.training.mutations import Mutation, apply_mutation
 from marmot_hub.training.trainer import FitConfig, fit
@@ -155,7 +155,7 @@ def test_fit_learns_and_is_deterministic():
 
 def test_architecture_is_named_once_by_the_config():
     """The modeling class is found from its config's architecture (lerobot's factory style)."""
-    assert ARCHITECTURES == {"leorover-net": LeoRoverNet, "selforacle-autoencoder": SelfOracleAutoencoder}
+    assert ARCHITECTURES == {"dave2": Dave2Net, "leorover-net": LeoRoverNet, "selforacle-autoencoder": SelfOracleAutoencoder}
     assert MODELS[0].architecture == LeoRoverConfig.architecture and MODELS[2].architecture == "selforacle-autoencoder"
     assert MODELS[0].action_names == LEOROVER.action_names and MODELS[0].steering_index == LEOROVER.steering_index == 1
 

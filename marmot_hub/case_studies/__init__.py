@@ -94,7 +94,7 @@ class CaseStudy(draccus.ChoiceRegistry, abc.ABC):
         path = Path(name) if name.endswith((".yaml", ".yml")) else self._resource("presets") / f"{name}.yaml"
         if not path.is_file():
             raise MarmotError(f"unknown preset {name!r} of case study {self.name}; valid: "
-                              f"{', '.join(self.presets)} or a path to a .yaml file")
+                              f"{', '.join(self.presets) or '(none yet)'} or a path to a .yaml file")
         return path
 
     def recipe_file(self, family: str) -> Path:

@@ -136,3 +136,18 @@ def frontier_curves(calibration: dict, out: Path) -> Path:
         ax.legend(fontsize=6, loc="center left", bbox_to_anchor=(1.0, 0.5))
     fig.suptitle("Frontier: OOB rate against intensity (red: misbehaving level, green: non-misbehaving)")
     return _save(fig, out / "frontier.png")
+
+
+def camera_views(views: dict[str, np.ndarray], title: str, out: Path) -> Path:
+    """Camera frames side by side, each under its caption (`marmot view`)."""
+    columns = min(3, len(views))
+    rows = -(-len(views) // columns)
+    h, w = next(iter(views.values())).shape[:2]
+    fig, axes = plt.subplots(rows, columns, figsize=(columns * w / 80, rows * (h / 80 + 0.6)), squeeze=False)
+    for ax in axes.flat:
+        ax.axis("off")
+    for ax, (caption, frame) in zip(axes.flat, views.items()):
+        ax.imshow(frame)
+        ax.set_title(caption, fontsize=9)
+    fig.suptitle(title, fontsize=10)
+    return _save(fig, out)

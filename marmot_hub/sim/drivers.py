@@ -91,10 +91,10 @@ class ModelDriver:
         self.model = model
 
     def reset(self, circuit: Circuit, rng: np.random.Generator, world) -> None:
-        self.rover = world.rover
+        self.clip = world.clip_command
 
     def act(self, frame, pose):
-        out = np.asarray(self.model(frame), np.float32).reshape(2)
+        out = np.asarray(self.model(frame), np.float32).reshape(-1)
         if not np.isfinite(out).all():
             raise ValueError(f"driving model returned a non-finite command {out.tolist()}")
-        return out, np.array(self.rover.clip(*out), np.float32)
+        return out, self.clip(out)

@@ -34,6 +34,7 @@ class LabWorld:
     anomaly_onset_frame: int  # external filter anomalies start here
 
     state_names = STATE_NAMES
+    weather_kinds = ()  # the lab has no weather
 
     @property
     def dt(self) -> float:
@@ -48,8 +49,22 @@ class LabWorld:
     def run_episode(self, scenario: Scenario, driver: Driver, seed: int) -> Episode:
         return run_episode(scenario, driver, seed, self)
 
+    def scenario(self, circuit: str, anomalies: list[str] = (), **options) -> Scenario:
+        """A drive of a circuit under anomalies given as text (one corruption, any environmental kinds)."""
+        parsed = [self.parse_anomaly(a) for a in anomalies]
+        return Scenario(circuit, corruption=next((a for a in parsed if isinstance(a, Corruption)), None),
+                        environment=tuple(a for a in parsed if isinstance(a, EnvironmentalAnomaly)), **options)
+
+    def build_world(self, scenario: Scenario) -> tuple[Circuit, Renderer]:
+        """The circuit as driven and the camera's renderer."""
+        return build_world(scenario, self)
+
     def expert(self, perturb_rate: float = 0.0) -> Expert:
         return Expert(ExpertConfig(perturb_rate=perturb_rate))
+
+    def clip_command(self, command: np.ndarray) -> np.ndarray:
+        """The command the rover executes: within its limits."""
+        return np.array(self.rover.clip(*command), np.float32)
 
     def model_driver(self, model) -> ModelDriver:
         """model: uint8 RGB frame -> (linear, angular)."""
@@ -147,6 +162,7 @@ class Episode:
     oob_frame: int | None
     onset_frame: int | None
     laps_completed: int
+    oob_frames: tuple[int, ...] = ()  # first frame of every OOB episode (the road world drives on after one)
 
     @property
     def num_frames(self) -> int:
@@ -224,7 +240,8 @@ def run_episode(scenario: Scenario, driver: Driver, seed: int, world: LabWorld) 
         "anomaly": np.asarray(out["anomaly"], bool),
         "oob": np.asarray(out["oob"], bool),
     }
-    return Episode(frames, oob_frame, onset, int(max(progress, 0.0) // circuit.length))
+    laps = int(max(progress, 0.0) // circuit.length)
+    return Episode(frames, oob_frame, onset, laps, () if oob_frame is None else (oob_frame,))
 
 
 def parse_anomaly(text: str, onset_frame: int) -> Corruption | EnvironmentalAnomaly:
@@ -244,4 +261,5 @@ def parse_anomaly(text: str, onset_frame: int) -> Corruption | EnvironmentalAnom
 def summary(episode: Episode) -> dict:
     """What `marmot drive --json` prints."""
     return {"frames": episode.num_frames, "laps_completed": episode.laps_completed,
-            "oob": episode.oob_frame is not None, "oob_frame": episode.oob_frame, "onset_frame": episode.onset_frame}
+            "oob": episode.oob_frame is not None, "oob_frame": episode.oob_frame, "oob_frames": list(episode.oob_frames),
+            "onset_frame": episode.onset_frame}

@@ -31,6 +31,7 @@ class CameraConfig:
     hfov_deg: float = 110.0
     mount_height: float = 0.3
     mount_forward: float = 0.2  # ahead of the rover's centre
+    mount_left: float = 0.0  # left of the centre line (side cameras)
     pitch_deg: float = 50.0  # downwards
     noise_std: float = 2.5  # sensor noise (grey levels)
     flicker: float = 0.02  # frame-to-frame exposure variation (fraction)
@@ -44,13 +45,13 @@ class CameraConfig:
         ray_fwd, ray_left, ray_up = np.cos(p) - yn * np.sin(p), -xn, -np.sin(p) - yn * np.cos(p)
         hits = ray_up < -1e-3
         t = np.where(hits, self.mount_height / np.maximum(-ray_up, 1e-3), 0.0)
-        return (self.mount_forward + t * ray_fwd).astype(np.float32), (t * ray_left).astype(np.float32), hits
+        return (self.mount_forward + t * ray_fwd).astype(np.float32), (self.mount_left + t * ray_left).astype(np.float32), hits
 
     def project(self, points_rover: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Pixel coordinates and depth of 3-D points (forward, left, up) in the rover frame."""
         f = (self.width / 2) / np.tan(np.radians(self.hfov_deg / 2))
         p = np.radians(self.pitch_deg)
-        rel = points_rover - np.array([self.mount_forward, 0.0, self.mount_height])
+        rel = points_rover - np.array([self.mount_forward, self.mount_left, self.mount_height])
         axis, down = np.array([np.cos(p), 0, -np.sin(p)]), np.array([-np.sin(p), 0, -np.cos(p)])
         depth = rel @ axis
         right = -rel[:, 1]

@@ -11,6 +11,7 @@ class SelfOracleConfig:
     frame_shape: list[int]  # camera frame (H, W)
     input_shape: list[int]  # autoencoder input (H, W) after crop and resize
     crop_top: int = 0  # rows removed from the top of the frame
+    colour: str = "yuv"  # what the autoencoder sees: "yuv" (the paper's LeoRover) or "rgb" (ThirdEye's Udacity)
     architecture: str = "selforacle-autoencoder"
     kind: str = "SAE"  # a registered kind (modeling_selforacle.AUTOENCODERS): SAE, DAE, CAE, VAE
     latent: int = 2  # VAE only

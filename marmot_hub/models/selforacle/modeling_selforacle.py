@@ -1,4 +1,5 @@
-"""SelfOracle autoencoders on the YUV frame; the score is the reconstruction error.
+"""SelfOracle autoencoders on the camera frame (YUV, or RGB as ThirdEye has it); the score is the
+reconstruction error.
 
 Kinds are registered builders (`@autoencoder`), so a new kind is one entry, not a new branch."""
 
@@ -81,12 +82,14 @@ def vae(config, pixels):
 
 class SelfOracleAutoencoder(MarmotModel):
     config_class = SelfOracleConfig
-    preprocess_fields = ("frame_shape", "input_shape", "crop_top")
+    preprocess_fields = ("frame_shape", "input_shape", "crop_top", "colour")
 
     def __init__(self, config: SelfOracleConfig):
         super().__init__()
         if config.kind not in AUTOENCODERS:
             raise ValueError(f"SelfOracleConfig.kind: {unknown('autoencoder', config.kind, AUTOENCODERS)}")
+        if config.colour not in ("yuv", "rgb"):
+            raise ValueError(f"SelfOracleConfig.colour: expected 'yuv' or 'rgb', got {config.colour!r}")
         self.config, self.kind = config, AUTOENCODERS[config.kind]
         self.input = (3, *config.input_shape)
         self.encoder, self.decoder = self.kind.build(config, int(np.prod(self.input)))
@@ -94,20 +97,20 @@ class SelfOracleAutoencoder(MarmotModel):
             self.to(memory_format=torch.channels_last)
 
     def preprocess(self, frames: np.ndarray) -> torch.Tensor:
-        """RGB uint8 (N, H, W, 3) -> cropped (and resized) YUV uint8 (N, 3, h, w)."""
+        """RGB uint8 (N, H, W, 3) -> cropped (and resized) YUV or RGB uint8 (N, 3, h, w)."""
         frames = check_frames(frames, (*self.config.frame_shape, 3))[:, self.config.crop_top:]
-        size = tuple(self.config.input_shape)
+        size, yuv = tuple(self.config.input_shape), self.config.colour == "yuv"
 
-        def yuv(f):
+        def image(f):
             f = np.ascontiguousarray(f)
             if f.shape[:2] != size:
                 f = cv2.resize(f, size[::-1], interpolation=cv2.INTER_AREA)
-            return cv2.cvtColor(f, cv2.COLOR_RGB2YUV)
+            return cv2.cvtColor(f, cv2.COLOR_RGB2YUV) if yuv else f
 
-        return torch.from_numpy(np.stack([yuv(f) for f in frames])).permute(0, 3, 1, 2).contiguous()
+        return torch.from_numpy(np.stack([image(f) for f in frames])).permute(0, 3, 1, 2).contiguous()
 
     def forward(self, images: torch.Tensor):
-        """uint8 YUV (N, 3, h, w) -> reconstruction in [0, 1] (N, 3, h, w), and the VAE's KL term."""
+        """uint8 image (N, 3, h, w) -> reconstruction in [0, 1] (N, 3, h, w), and the VAE's KL term."""
         x = images.float() / 255
         if self.kind.convolutional:
             x = x.contiguous(memory_format=torch.channels_last)

@@ -1,0 +1,14 @@
+"""Configuration of NVIDIA's Dave-2 as ThirdEye trains it for the Udacity simulator (SPEC §11b)."""
+
+from dataclasses import dataclass
+
+
+@dataclass
+class Dave2Config:
+    architecture: str = "dave2"
+    crop_top: int = 60  # sky removed (rows)
+    crop_bottom: int = 25  # the car's bonnet removed (rows)
+    input_shape: tuple[int, int] = (80, 160)  # (H, W) the crop is resized to
+    activation: str = "elu"  # of every hidden layer (ThirdEye's MC-dropout model: relu)
+    dropout: float = 0.05  # after the last convolution
+    mc_dropout: bool = False  # dropout after every hidden layer, sampled at inference by MC Dropout

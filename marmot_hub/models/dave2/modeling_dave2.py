@@ -1,0 +1,83 @@
+"""Dave-2 (Bojarski et al. 2016) as in ThirdEye's code (tsigalko18/ase22 `utils_models.py`, `utils.py`):
+five convolutions and four dense layers on the cropped, resized YUV frame; one output, the steering.
+
+ThirdEye's Keras model normalises inside the network (x / 127.5 - 1); so does this one, so its
+input is the uint8 YUV crop and the model owns all of its preprocessing.
+"""
+
+import cv2
+import numpy as np
+import torch
+from torch import nn
+
+from marmot_hub.models.dave2.configuration_dave2 import Dave2Config
+from marmot_hub.models.hub import MarmotModel, check_frames, in_batches
+
+FRAME_SHAPE = (160, 320, 3)  # the Udacity simulator's camera frame
+CONVOLUTIONS = ((24, 5, 2), (36, 5, 2), (48, 5, 2), (64, 3, 1), (64, 3, 1))  # channels, kernel, stride
+DENSE = (100, 50, 10)
+ACTIVATIONS = {"elu": nn.ELU, "relu": nn.ReLU}
+
+
+def _output_size(size: int) -> int:
+    for _, kernel, stride in CONVOLUTIONS:
+        size = (size - kernel) // stride + 1
+    return size
+
+
+class Dave2Net(MarmotModel):
+    config_class = Dave2Config
+    preprocess_fields = ("crop_top", "crop_bottom", "input_shape")
+    drives = True
+    action_names = ("steering",)  # Udacity's steering angle in [-1, 1], right positive
+    steering = "steering"
+
+    def __init__(self, config: Dave2Config):
+        super().__init__()
+        if config.activation not in ACTIVATIONS:
+            raise ValueError(f"Dave2Config.activation: expected one of {', '.join(ACTIVATIONS)}, got {config.activation!r}")
+        self.config = config
+        act, every = ACTIVATIONS[config.activation], config.dropout if config.mc_dropout else 0.0
+        layers, channels = [], 3
+        for out, kernel, stride in CONVOLUTIONS:
+            layers += [nn.Conv2d(channels, out, kernel, stride), act()] + ([nn.Dropout(every)] if every else [])
+            channels = out
+        if not every:
+            layers.append(nn.Dropout(config.dropout))
+        h, w = (_output_size(n) for n in config.input_shape)
+        layers.append(nn.Flatten())
+        width = channels * h * w
+        for out in DENSE:
+            layers += [nn.Linear(width, out), act()] + ([nn.Dropout(every)] if every else [])
+            width = out
+        layers.append(nn.Linear(width, 1))
+        self.layers = nn.Sequential(*layers)
+        self.to(memory_format=torch.channels_last)
+
+    def preprocess(self, frames: np.ndarray) -> torch.Tensor:
+        """RGB uint8 (N, 160, 320, 3) -> YUV uint8 (N, 3, 80, 160): crop sky and bonnet, resize (INTER_AREA)."""
+        frames = check_frames(frames, FRAME_SHAPE)
+        cfg = self.config
+        size = tuple(cfg.input_shape)[::-1]
+
+        def yuv(f):
+            crop = np.ascontiguousarray(f[cfg.crop_top:FRAME_SHAPE[0] - cfg.crop_bottom])
+            return cv2.cvtColor(cv2.resize(crop, size, interpolation=cv2.INTER_AREA), cv2.COLOR_RGB2YUV)
+
+        images = np.stack([yuv(f) for f in frames]) if len(frames) else np.zeros((0, *cfg.input_shape, 3), np.uint8)
+        return torch.from_numpy(images).permute(0, 3, 1, 2)
+
+    def forward(self, images: torch.Tensor) -> torch.Tensor:
+        """(N, 3, 80, 160) uint8 YUV -> (N, 1) steering."""
+        x = (images.float() / 127.5 - 1.0).contiguous(memory_format=torch.channels_last)
+        return self.layers(x)
+
+    @torch.no_grad()
+    def predict(self, frames: np.ndarray) -> np.ndarray:
+        """Steering float32 (N, 1) for uint8 RGB frames, dropout off."""
+        self.eval()
+        return in_batches(lambda chunk: self(self.preprocess(chunk)).numpy(), check_frames(frames, FRAME_SHAPE))
+
+    def training_loss(self, images, labels):
+        """MSE (ThirdEye's recipe)."""
+        return ((self(images).float() - labels) ** 2).mean()

@@ -1,0 +1,158 @@
+"""The road world of the Dave-2 case study: a car on a Udacity-style track under ThirdEye's weather.
+
+Out of bounds as in the Udacity simulator: when the car's CTE passes the track's limit, the frame
+is an out-of-bounds episode (OBE); the car is put back on the centre line at the next waypoint
+and drives on, so one drive holds several OOB episodes. Everything random (sensor noise, speed
+noise, the expert's perturbations) comes from one seeded generator, so a seed fixes the frames.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from marmot_hub.errors import MarmotError, unknown
+from marmot_hub.sim.drivers import ModelDriver
+from marmot_hub.sim.episode import Episode
+from marmot_hub.sim.render import CameraConfig
+from marmot_hub.sim.road.car import KMH, CarConfig
+from marmot_hub.sim.road.drivers import RoadExpert, RoadExpertConfig
+from marmot_hub.sim.road.render import RoadRenderer, bake_ground
+from marmot_hub.sim.road.track import RoadTrack, RoadTrackSpec, get_track
+from marmot_hub.sim.road.weather import WEATHER_KINDS, Weather, parse_weather
+
+STATE_NAMES = ["x", "y", "yaw", "lap_progress", "cte", "heading_error", "speed", "steering_executed", "throttle"]
+SIDE_CAMERA_OFFSET = 0.8  # m: Udacity's left and right cameras either side of the centre one
+
+
+@dataclass(frozen=True)
+class RoadScenario:
+    """Where and how long to drive, from which start, in which weather."""
+
+    circuit: str
+    reverse: bool = False
+    laps: float = 1.0
+    start: float = 0.0  # lap fraction
+    start_lateral: float = 0.0  # m, left +
+    start_heading: float = 0.0  # rad
+    weather: Weather | None = None  # for the whole run
+    max_seconds: float = 150.0  # per lap
+
+
+@dataclass(frozen=True)
+class RoadWorld:
+    """What the Dave-2 case study simulates: its tracks, the car and its cameras, the frame rate."""
+
+    tracks: dict[str, RoadTrackSpec]
+    camera: CameraConfig
+    car: CarConfig
+    fps: int
+    waypoint_spacing: float = 10.0  # m: after an OBE the car is put back at the next waypoint
+
+    state_names = STATE_NAMES
+    weather_kinds = WEATHER_KINDS
+
+    @property
+    def dt(self) -> float:
+        return 1 / self.fps
+
+    def circuit(self, name: str) -> RoadTrack:
+        """The named track (generated once per process); an unknown name names the valid ones."""
+        if name not in self.tracks:
+            raise unknown("track", name, self.tracks)
+        return get_track(name, self.tracks[name])
+
+    def expert(self, perturb_rate: float = 0.0) -> RoadExpert:
+        return RoadExpert(RoadExpertConfig(perturb_rate=perturb_rate))
+
+    def clip_command(self, command: np.ndarray) -> np.ndarray:
+        return self.car.clip(command)
+
+    def model_driver(self, model) -> ModelDriver:
+        """model: uint8 RGB frame -> (steering,)."""
+        return ModelDriver(model)
+
+    @staticmethod
+    def parse_anomaly(text: str) -> Weather:
+        return parse_weather(text)
+
+    def training_scenario(self, cfg, circuit: str, rng: np.random.Generator, index: int) -> RoadScenario:
+        """An expert lap of a training recording: direction alternating, from a perturbed start."""
+        return RoadScenario(circuit, reverse=index % 2 == 1, laps=cfg.laps, start=float(rng.uniform()),
+                            start_lateral=float(rng.uniform(-cfg.start_lateral, cfg.start_lateral)),
+                            start_heading=float(rng.uniform(-cfg.start_heading, cfg.start_heading)))
+
+    @staticmethod
+    def scenario_record(scenario: RoadScenario) -> dict:
+        """The scenario as stored in an episode's annotation: enough to drive it again."""
+        return {**asdict(scenario), "weather": None if scenario.weather is None else asdict(scenario.weather)}
+
+    @staticmethod
+    def scenario_from_record(record: dict) -> RoadScenario:
+        weather = record["weather"]
+        return RoadScenario(**{**record, "weather": None if weather is None else Weather(**weather)})
+
+    def scenario(self, circuit: str, anomalies: list[str] = (), **options) -> RoadScenario:
+        """A drive of a track, in the weather given as text (at most one)."""
+        if len(anomalies) > 1:
+            raise MarmotError(f"one weather per drive, got {len(anomalies)}: {', '.join(anomalies)}")
+        return RoadScenario(circuit, weather=self.parse_anomaly(anomalies[0]) if anomalies else None, **options)
+
+    def build_world(self, scenario: RoadScenario) -> tuple[RoadTrack, RoadRenderer]:
+        """The track as driven and the centre camera's renderer."""
+        track, renderers = self.renderers(scenario)
+        return track, renderers[0]
+
+    def renderers(self, scenario: RoadScenario, side_cameras: bool = False) -> tuple[RoadTrack, list[RoadRenderer]]:
+        """The track as driven and the renderers of its cameras (centre, then left and right)."""
+        track = self.circuit(scenario.circuit)
+        track = track.reversed() if scenario.reverse else track
+        ground = bake_ground(track, scenario.weather)
+        offsets = (0.0, SIDE_CAMERA_OFFSET, -SIDE_CAMERA_OFFSET) if side_cameras else (0.0,)
+        cameras = [CameraConfig(**{**asdict(self.camera), "mount_left": offset}) for offset in offsets]
+        return track, [RoadRenderer(track, camera, scenario.weather, ground) for camera in cameras]
+
+    def run_episode(self, scenario: RoadScenario, driver, seed: int, side_cameras: bool = False) -> Episode:
+        return run_episode(scenario, driver, seed, self, side_cameras)
+
+
+def run_episode(scenario: RoadScenario, driver, seed: int, world: RoadWorld, side_cameras: bool = False) -> Episode:
+    """Drive until the laps are done or time runs out; each OBE puts the car back on the road."""
+    track, renderers = world.renderers(scenario, side_cameras)
+    car, dt = world.car, world.dt
+    rng = np.random.default_rng(seed)
+    driver.reset(track, rng, world)
+    pose = track.pose_at(scenario.start * track.length, scenario.start_lateral, scenario.start_heading)
+    speed, s_prev, progress = 0.0, track.locate(pose[:2])[0], 0.0
+    cameras = ["image", "image_left", "image_right"][: len(renderers)]
+    out = {k: [] for k in (*cameras, "state", "action", "anomaly", "oob")}
+    oob_frames = []
+    for t in range(int(scenario.max_seconds * scenario.laps / dt)):
+        s, cte = track.locate(pose[:2])
+        progress += (s - s_prev + track.length / 2) % track.length - track.length / 2
+        s_prev = s
+        if progress >= scenario.laps * track.length:
+            break
+        for name, renderer in zip(cameras, renderers):
+            out[name].append(renderer.render(pose, rng, t * dt))
+        oob = abs(cte) > track.boundary
+        label, executed = driver.act(out["image"][-1], pose)
+        steering = float(executed[0])
+        throttle = car.throttle(steering, speed * KMH)
+        heading_error = (pose[2] - track.frame_at(s)[1] + np.pi) % (2 * np.pi) - np.pi
+        out["state"].append([pose[0], pose[1], pose[2], progress / track.length, cte, heading_error, speed * KMH, steering, throttle])
+        out["action"].append(label)
+        out["anomaly"].append(scenario.weather is not None)
+        out["oob"].append(oob)
+        if oob:  # the Udacity simulator's reset: back on the centre line at the next waypoint
+            oob_frames.append(t)
+            pose = track.pose_at((np.floor(s / world.waypoint_spacing) + 1) * world.waypoint_spacing % track.length)
+        else:
+            pose, speed = car.step(pose, speed, steering, throttle, dt, rng)
+    frames = {name: np.stack(out[name]) for name in cameras}
+    frames |= {"state": np.asarray(out["state"], np.float32), "action": np.asarray(out["action"], np.float32),
+               "anomaly": np.asarray(out["anomaly"], bool), "oob": np.asarray(out["oob"], bool)}
+    first = oob_frames[0] if oob_frames else None
+    onset = 0 if scenario.weather is not None else None
+    return Episode(frames, first, onset, int(max(progress, 0.0) // track.length), tuple(oob_frames))

@@ -1,0 +1,212 @@
+"""The Dave-2 case study's road world: track, car, the Udacity out-of-bounds rule, weather, and
+ThirdEye's Dave-2 network."""
+
+import json
+
+import cv2
+import numpy as np
+import pytest
+import torch
+
+from marmot_hub.case_studies import get_case_study
+from marmot_hub.errors import MarmotError
+from marmot_hub.models import Dave2Config, Dave2Net, build_model, load_model
+from marmot_hub.sim.road.car import CarConfig
+from marmot_hub.sim.road.track import SPACING
+from marmot_hub.sim.road.weather import Weather
+from marmot_hub.sim.road.world import RoadScenario
+from test_cli import marmot
+
+CASE = get_case_study("dave2")
+WORLD = CASE.world
+
+
+def test_case_study_facts():
+    """SPEC §11b: 160x320 RGB at ~30 FPS, one steering output, reaction 0..300 frames in steps of 30."""
+    assert (CASE.fps, CASE.image_shape, CASE.action_names) == (30, (160, 320, 3), ("steering",))
+    assert CASE.reaction_frames == tuple(range(0, 301, 30))
+    assert CASE.protocol == "per_oob_episode"
+    assert set(CASE.anomaly_kinds["external_environmental"]) == {"rain", "fog", "snow", "daynight"}
+
+
+def test_track_is_drivable_and_seeded():
+    track = WORLD.circuit("lake")
+    assert np.abs(track.curvature).max() <= 1 / track.spec.min_radius
+    assert np.abs(track.curvature).max() > 1 / 40  # curves of varied radius, some sharp
+    np.testing.assert_array_equal(track.centre, WORLD.circuit("lake").centre)
+    s, cte = track.locate(track.pose_at(100.0, 1.5)[:2])
+    assert abs(s - 100.0) < SPACING and abs(cte - 1.5) < 1e-6
+    with pytest.raises(MarmotError, match="lake"):
+        WORLD.circuit("jungle")
+
+
+@pytest.mark.parametrize("reverse", [False, True])
+def test_expert_laps_both_ways_without_an_obe(reverse):
+    episode = WORLD.run_episode(RoadScenario("lake", reverse=reverse, laps=1.0), WORLD.expert(), 0)
+    state = episode.frames["state"]
+    assert episode.oob_frames == () and episode.laps_completed == 1
+    assert np.abs(state[:, WORLD.state_names.index("cte")]).max() < 1.0
+    speed = state[:, WORLD.state_names.index("speed")]
+    assert 25 < np.median(speed) <= 31  # ThirdEye's drive loop settles near 30 km/h
+    assert episode.frames["image"].shape[1:] == CASE.image_shape
+
+
+class Straight:
+    """A driver that never steers: it leaves the road at every curve."""
+
+    def reset(self, track, rng, world):
+        pass
+
+    def act(self, frame, pose):
+        return np.zeros(1, np.float32), np.zeros(1, np.float32)
+
+
+def test_obe_puts_the_car_back_and_driving_goes_on():
+    """The Udacity rule: each OBE is one flagged frame, the car restarts at the next waypoint, so
+    one recording holds several OOB episodes."""
+    episode = WORLD.run_episode(RoadScenario("lake", laps=1.0), Straight(), 0)
+    oob, cte = episode.frames["oob"], episode.frames["state"][:, WORLD.state_names.index("cte")]
+    assert len(episode.oob_frames) >= 3 and episode.oob_frame == episode.oob_frames[0]
+    assert list(np.flatnonzero(oob)) == list(episode.oob_frames)
+    limit = WORLD.circuit("lake").boundary
+    for t in episode.oob_frames:
+        assert abs(cte[t]) > limit and abs(cte[t + 1]) < 0.3  # back on the centre line
+    assert episode.laps_completed == 1
+
+
+def test_same_seed_same_frames():
+    scenario = RoadScenario("lake", laps=0.05, weather=Weather("rain", 60))
+    a, b = (WORLD.run_episode(scenario, WORLD.expert(0.5), 3) for _ in range(2))
+    c = WORLD.run_episode(scenario, WORLD.expert(0.5), 4)
+    np.testing.assert_array_equal(a.frames["image"], b.frames["image"])
+    np.testing.assert_array_equal(a.frames["state"], b.frames["state"])
+    assert not np.array_equal(a.frames["image"], c.frames["image"])
+
+
+def _view(weather=None, time_s=0.0):
+    track, renderer = WORLD.build_world(RoadScenario("lake", weather=weather))
+    return renderer.clean(track.pose_at(50.0), time_s)
+
+
+def _far_contrast(frame):
+    """Grey-level spread of the rows just below the horizon (the distant road and grass)."""
+    return float(cv2.cvtColor(frame[56:80], cv2.COLOR_RGB2GRAY).std())
+
+
+def test_fog_hides_the_distance_more_as_it_thickens():
+    clear, light, thick = _view(), _view(Weather("fog", 20)), _view(Weather("fog", 100))
+    assert _far_contrast(clear) > _far_contrast(light) > _far_contrast(thick)
+    near = slice(110, 130)  # the road just ahead stays visible under all but the thickest fog
+    assert np.abs(light[near].astype(int) - clear[near]).mean() < np.abs(thick[near].astype(int) - clear[near]).mean()
+
+
+def test_rain_and_snow_fall_and_change_the_ground():
+    clear = _view()
+    for kind in ("rain", "snow"):
+        weak, strong = _view(Weather(kind, 10)), _view(Weather(kind, 100))
+        assert np.abs(strong.astype(int) - clear).mean() > np.abs(weak.astype(int) - clear).mean() > 1
+    assert _view(Weather("snow", 100))[100:130].mean() > clear[100:130].mean() + 30  # covered in white
+
+
+def test_night_falls_and_headlights_light_the_road():
+    noon, night = _view(Weather("daynight"), 0.0), _view(Weather("daynight"), 30.0)
+    np.testing.assert_array_equal(noon, _view())
+    assert night.mean() < 0.25 * noon.mean()
+    ahead, verge = night[100:125, 140:180].mean(), night[100:125, :30].mean()
+    assert ahead > 3 * verge  # the headlights' cone
+
+
+def test_weather_is_checked():
+    with pytest.raises(MarmotError, match="fog"):
+        Weather("fog", 150)
+    with pytest.raises(MarmotError, match="valid: rain, fog, snow, daynight"):
+        WORLD.parse_anomaly("hail:50")
+
+
+def test_drive_loop_throttle_is_thirdeyes():
+    car = CarConfig()
+    assert car.throttle(0.1, 20.0) == pytest.approx(1 - 0.01 - (20 / 35) ** 2)
+    assert car.throttle(0.0, 36.0) == pytest.approx(1 - (36 / 10) ** 2)  # over MAX_SPEED: limit MIN_SPEED
+
+
+# ThirdEye's Keras Dave-2 (tsigalko18/ase22 utils_models.py, create_dave2_model without dropout) on
+# its 80x160x3 input: every layer with its weights' shape, as Keras' model.summary() lists them
+KERAS_DAVE2 = [("Conv2D", 24, 5, 2), ("Conv2D", 36, 5, 2), ("Conv2D", 48, 5, 2), ("Conv2D", 64, 3, 1), ("Conv2D", 64, 3, 1),
+               ("Dropout", 0.05), ("Flatten",), ("Dense", 100), ("Dense", 50), ("Dense", 10), ("Dense", 1)]
+
+
+def _keras_parameters(layers, shape=(80, 160, 3)) -> int:
+    h, w, c = shape
+    total = 0
+    for layer in layers:
+        if layer[0] == "Conv2D":
+            _, out, k, stride = layer
+            total += k * k * c * out + out
+            h, w, c = (h - k) // stride + 1, (w - k) // stride + 1, out
+        elif layer[0] == "Flatten":
+            c, h, w = h * w * c, 1, 1
+        elif layer[0] == "Dense":
+            total += c * layer[1] + layer[1]
+            c = layer[1]
+    return total
+
+
+def test_dave2_layers_and_parameters_are_thirdeyes():
+    model = Dave2Net(Dave2Config())
+    ours = []
+    for module in model.layers:
+        if isinstance(module, torch.nn.Conv2d):
+            ours.append(("Conv2D", module.out_channels, module.kernel_size[0], module.stride[0]))
+        elif isinstance(module, torch.nn.Dropout):
+            ours.append(("Dropout", module.p))
+        elif isinstance(module, torch.nn.Flatten):
+            ours.append(("Flatten",))
+        elif isinstance(module, torch.nn.Linear):
+            ours.append(("Dense", module.out_features))
+        else:
+            assert isinstance(module, torch.nn.ELU)  # every hidden layer's activation
+    assert ours == KERAS_DAVE2
+    assert sum(p.numel() for p in model.parameters()) == _keras_parameters(KERAS_DAVE2) == 386_619
+
+
+def test_dave2_preprocessing_crops_resizes_and_converts_to_yuv():
+    frames = np.random.default_rng(0).integers(0, 256, (2, 160, 320, 3), dtype=np.uint8)
+    x = Dave2Net(Dave2Config()).preprocess(frames)
+    assert x.shape == (2, 3, 80, 160) and x.dtype == torch.uint8
+    expected = cv2.cvtColor(cv2.resize(np.ascontiguousarray(frames[1, 60:135]), (160, 80), interpolation=cv2.INTER_AREA), cv2.COLOR_RGB2YUV)
+    np.testing.assert_array_equal(x[1].permute(1, 2, 0).numpy(), expected)
+    with pytest.raises(ValueError, match="160, 320, 3"):
+        Dave2Net(Dave2Config()).predict(np.zeros((1, 120, 160, 3), np.uint8))
+
+
+def test_dave2_mc_dropout_variant_and_round_trip(tmp_path):
+    mc = build_model(CASE.driving_config(mc_dropout=True))
+    assert mc.config.activation == "relu"
+    assert sum(isinstance(m, torch.nn.Dropout) for m in mc.layers) == 8  # after every hidden layer
+    model = build_model(CASE.driving_config())
+    model.save_pretrained(tmp_path / "dave2")
+    frames = _view()[None]
+    np.testing.assert_array_equal(load_model(tmp_path / "dave2").predict(frames), model.predict(frames))
+    assert model.predict(frames).shape == (1, 1)
+
+
+def test_selforacle_sees_thirdeyes_rgb_input():
+    autoencoder = build_model(CASE.autoencoder_config("SAE"))
+    frame = _view()
+    x = autoencoder.preprocess(frame[None])
+    assert x.shape == (1, 3, 80, 160)
+    np.testing.assert_array_equal(x[0].permute(1, 2, 0).numpy(), cv2.resize(frame, (160, 80), interpolation=cv2.INTER_AREA))
+
+
+def test_cli_drive_and_view_on_the_road(tmp_path):
+    code, out, err = marmot("drive", "--case-study", "dave2", "--model", "expert", "--circuit", "lake", "--laps", "0.1",
+                            "--anomaly", "fog:80", "--json")
+    assert code == 0, err
+    result = json.loads(out)
+    assert result["oob_frames"] == [] and result["onset_frame"] == 0 and result["frames"] > 100
+    code, _, err = marmot("drive", "--case-study", "dave2", "--model", "expert", "--circuit", "lake", "--anomaly", "hail")
+    assert code == 2 and "unknown weather 'hail'" in err and len(err.strip().splitlines()) == 1
+    code, out, err = marmot("view", "--case-study", "dave2", "--circuit", "lake", "--anomaly", "snow:50",
+                            "--seconds", "2", "--out", str(tmp_path / "views.png"))
+    assert code == 0, err
+    assert cv2.imread(str(tmp_path / "views.png")) is not None
