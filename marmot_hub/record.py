@@ -140,12 +140,13 @@ def record_training(preset: DatasetPreset, out: Path, case, seed: int = 0, *, ov
     for circuit in cfg.circuits:
         name = f"training-{circuit}"
         root = Path(out) / "datasets" / name
-        with EpisodeWriter(root, f"marmot/{name}", case, world.state_names, resume=resume, overwrite=overwrite) as writer:
+        with EpisodeWriter(root, f"marmot/{name}", case, world.state_names, resume=resume, overwrite=overwrite,
+                           side_cameras=case.side_cameras) as writer:
             start = completed_episodes(root) if resume else 0
             for index in tqdm(range(start, cfg.episodes_per_circuit), desc=f"record {name}", unit="episode"):
                 ep_seed = episode_seed(seed, name, index)
                 scenario = world.training_scenario(cfg, circuit, np.random.default_rng(ep_seed), index)
-                episode = world.run_episode(scenario, world.expert(cfg.perturb_rate), ep_seed)
+                episode = world.run_episode(scenario, world.expert(cfg.perturb_rate), ep_seed, case.side_cameras)
                 writer.add_episode(episode.frames, EpisodeAnnotation(
                     case.name, "training", circuit, episode.num_frames, "expert", ep_seed,
                     direction="cw" if scenario.reverse else "ccw", onset_frame=episode.onset_frame,
@@ -227,7 +228,8 @@ def record_evaluation(preset: DatasetPreset, out: Path, case, seed: int = 0, *, 
     calibrated = file.read()["anomalies"] if file.path.is_file() else None
     for name, drives in plan_evaluation(cfg, ModelIndex(models_dir), calibrated).items():
         root = Path(out) / "datasets" / name
-        with EpisodeWriter(root, f"marmot/{name}", case, world.state_names, resume=resume, overwrite=overwrite) as writer:
+        with EpisodeWriter(root, f"marmot/{name}", case, world.state_names, resume=resume, overwrite=overwrite,
+                           side_cameras=case.side_cameras) as writer:
             start = completed_episodes(root) if resume else 0
             for i in tqdm(range(start, len(drives)), desc=f"record {name}", unit="episode"):
                 drive = drives[i]

@@ -90,12 +90,24 @@ def test_udacity_fixture_imports_laps_with_oob_and_recovery_frames(tmp_path):
     assert LeRobotDataset("marmot/udacity-thirdeye", root=root).num_frames == 8
     frames = read_frames(root)
     assert frames["oob"].tolist() == [False, False, True, True, True, False, False, True]
-    assert np.allclose(frames["action"][:, 1], [-0.1 * i for i in range(8)], atol=1e-6)
+    assert np.allclose(frames["action"][:, 0], [-0.1 * i for i in range(8)], atol=1e-6)  # Dave-2's steering
+    original = cv2.cvtColor(cv2.imread(str(src / "IMG" / "center_005.jpg")), cv2.COLOR_BGR2RGB)
+    np.testing.assert_array_equal(frames["image"][5], original)  # ThirdEye's 160x320 frame as it is
     first, second = read_episodes(root)
     assert (first["num_frames"], second["num_frames"]) == (4, 4)
     assert (first["oob_frames"], first["recovery_frames"], first["oob_frame"]) == ([2], [], 2)
     assert (second["oob_frames"], second["recovery_frames"], second["oob_frame"]) == ([0, 3], [1], 0)
     assert first["group"] == "external_environmental" and first["anomaly"] == "gauss-journal-track1-rain"
+
+
+def test_udacity_into_the_leorover_case_study(tmp_path):
+    """--case-study leorover: frames resized to 120x160, (throttle, steering) in (linear, angular)."""
+    src = make_udacity(tmp_path / "thirdeye")
+    code, _, err = marmot("import", "udacity-ase22", str(src), "--out", str(tmp_path / "out"), "--case-study", "leorover")
+    assert code == 0, err
+    frames = read_frames(tmp_path / "out" / "udacity-thirdeye")
+    assert frames["image"].shape[1:] == (120, 160, 3)
+    assert np.allclose(frames["action"], [[0.2, -0.1 * i] for i in range(8)], atol=1e-6)
 
 
 def test_bad_udacity_fixtures(tmp_path):

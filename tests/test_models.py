@@ -129,10 +129,9 @@ def test_training_data_and_epoch_mutations():
 
 def test_augmentation_is_seeded_and_keeps_shape():
     yuv = torch.from_numpy(np.random.default_rng(1).integers(0, 256, (8, 3, 80, 160), dtype=np.uint8))
-    a = selforacle_augment(0.6)(yuv, np.random.default_rng(3))
-    b = selforacle_augment(0.6)(yuv, np.random.default_rng(3))
+    (a, _), (b, _) = (selforacle_augment(0.6)(yuv, None, np.random.default_rng(3)) for _ in range(2))
     assert a.shape == yuv.shape and a.dtype == torch.uint8 and torch.equal(a, b) and not torch.equal(a, yuv)
-    assert torch.equal(selforacle_augment(0.0)(yuv, np.random.default_rng(3)), yuv)
+    assert torch.equal(selforacle_augment(0.0)(yuv, None, np.random.default_rng(3))[0], yuv)
 
 
 def test_fit_learns_and_is_deterministic():

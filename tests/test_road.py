@@ -210,3 +210,81 @@ def test_cli_drive_and_view_on_the_road(tmp_path):
                             "--seconds", "2", "--out", str(tmp_path / "views.png"))
     assert code == 0, err
     assert cv2.imread(str(tmp_path / "views.png")) is not None
+
+
+def test_side_cameras_see_the_road_from_either_side():
+    """The left camera's view at a pose is the centre camera's view 0.8 m further left."""
+    track, (centre, left, right) = WORLD.renderers(RoadScenario("lake"), side_cameras=True)
+    x, y, yaw = pose = track.pose_at(120.0)
+    normal = np.array([-np.sin(yaw), np.cos(yaw)])
+    for renderer, side in ((left, 1), (right, -1)):
+        shifted = np.array([*(np.array([x, y]) + side * 0.8 * normal), yaw])
+        assert np.abs(renderer.clean(pose).astype(int) - centre.clean(shifted)).mean() < 1.0
+        assert np.abs(renderer.clean(pose).astype(int) - centre.clean(pose)).mean() > 5.0
+
+
+def test_training_recordings_hold_the_side_cameras(tmp_path):
+    from marmot_hub.datasets import EpisodeAnnotation, EpisodeWriter, read_frames
+
+    episode = WORLD.run_episode(RoadScenario("lake", laps=0.02), WORLD.expert(), 0, side_cameras=True)
+    annotation = EpisodeAnnotation("dave2", "training", "lake", episode.num_frames, "expert", 0)
+    with EpisodeWriter(tmp_path / "d", "marmot/d", CASE, WORLD.state_names, side_cameras=True) as writer:
+        writer.add_episode(episode.frames, annotation, CASE.task)
+    frames = read_frames(tmp_path / "d")
+    for camera in ("image", "image_left", "image_right"):
+        np.testing.assert_array_equal(frames[camera], episode.frames[camera])
+    assert frames["action"].shape == (episode.num_frames, 1)
+    with EpisodeWriter(tmp_path / "e", "marmot/e", CASE, WORLD.state_names) as writer:
+        with pytest.raises(ValueError, match="image_left"):  # a front-camera dataset refuses side cameras
+            writer.add_episode(episode.frames, annotation, CASE.task)
+
+
+def test_driving_augmentation_is_thirdeyes():
+    """A random camera of three with steering +-0.2, a flip that negates, a translation adding
+    0.002 per frame pixel (+-50 px): from a straight label |steering| <= 0.3, above 0.1 exactly for
+    the two side cameras."""
+    from marmot_hub.training.augment import driving_augment
+
+    rng = np.random.default_rng(0)
+    images = torch.from_numpy(rng.integers(0, 256, (400, 3, 3, 8, 16), dtype=np.uint8))
+    labels = torch.zeros((400, 1))
+    augment = driving_augment(1.0, 0, (160, 320), 75)
+    out, steered = augment(images, labels, np.random.default_rng(1))
+    again, _ = augment(images, labels, np.random.default_rng(1))
+    assert out.shape == (400, 3, 8, 16) and torch.equal(out, again)
+    magnitude = steered.abs().numpy()
+    assert magnitude.max() <= 0.3 + 1e-6 and 0.58 < (magnitude > 0.1).mean() < 0.75
+    assert 0.4 < (steered > 0).float().mean() < 0.6  # flipped half the time
+    untouched, same = driving_augment(0.0, 0, (160, 320), 75)(images, labels, np.random.default_rng(1))
+    assert torch.equal(untouched, images[:, 0]) and torch.equal(same, labels)
+
+
+def test_benchmark_refuses_a_protocol_not_built_yet(tmp_path):
+    code, _, err = marmot("benchmark", "--case-study", "dave2", "--preset", "smoke", "--out", str(tmp_path / "run"))
+    assert code == 2 and "per_oob_episode" in err and len(err.strip().splitlines()) == 1
+    assert not any((tmp_path / "run").iterdir())  # nothing recorded or trained
+
+
+@pytest.mark.slow
+def test_record_and_train_dave2(tmp_path):
+    """The smoke preset's training laps (three cameras) and zoo: Dave-2, its ensemble and MC-dropout
+    variant on the side-camera data, SelfOracle on the centre frames; cards and weights load."""
+    from marmot_hub.training.zoo import TrainingSet
+
+    run = tmp_path / "run"
+    for stage in ("record", "train"):
+        code, _, err = marmot(stage, "--case-study", "dave2", "--preset", "smoke", "--out", str(run))
+        assert code == 0, err[-2000:]
+    names = {e["name"] for e in json.loads((run / "models" / "index.json").read_text())}
+    assert names == {"dave2", "dave2-ensemble-1", "dave2-ensemble-2", "dave2-mcdropout",
+                     "selforacle-sae", "selforacle-dae", "selforacle-cae", "selforacle-vae"}
+    model = load_model(run / "models" / "dave2")
+    data = TrainingSet(run)
+    assert data.inputs(model).shape[1:] == (3, 3, 80, 160)  # centre, left, right
+    assert data.inputs(load_model(run / "models" / "selforacle-sae")).shape[1:] == (3, 80, 160)
+    card = (run / "models" / "dave2" / "README.md").read_text()
+    assert "ThirdEye" in card and "training-lake" in card
+    code, out, err = marmot("drive", "--case-study", "dave2", "--model", str(run / "models" / "dave2"), "--circuit", "lake",
+                            "--laps", "0.05", "--json")
+    assert code == 0, err
+    assert json.loads(out)["frames"] > 0

@@ -41,6 +41,7 @@ class CaseStudy(draccus.ChoiceRegistry, abc.ABC):
     reaction_window_s: tuple[float, float] = (0.0, 10.0)  # RQ4: alarms this long before the OOB frame
     reaction_step_s: float = 1.0
     task: str = ""  # the LeRobot task string of every recorded frame
+    side_cameras: bool = False  # training recordings hold left and right cameras too (Udacity's)
 
     @property
     def name(self) -> str:
@@ -105,11 +106,13 @@ class CaseStudy(draccus.ChoiceRegistry, abc.ABC):
         """The model-card template of an architecture."""
         return self._resource("cards") / f"{architecture}.md"
 
-    def features(self, state_names: list[str]) -> dict:
-        """The explicit LeRobot feature dict of a recording (SPEC §6)."""
+    def features(self, state_names: list[str], side_cameras: bool = False) -> dict:
+        """The explicit LeRobot feature dict of a recording (SPEC §6); training recordings of a case
+        study with `side_cameras` also hold its left and right cameras."""
+        image = {"dtype": "image", "shape": tuple(self.image_shape), "names": ["height", "width", "channel"]}
         return {
-            "observation.images.front": {"dtype": "image", "shape": tuple(self.image_shape),
-                                         "names": ["height", "width", "channel"]},
+            "observation.images.front": image,
+            **({"observation.images.left": image, "observation.images.right": image} if side_cameras else {}),
             "observation.state": {"dtype": "float32", "shape": (len(state_names),), "names": list(state_names)},
             "action": {"dtype": "float32", "shape": (len(self.action_names),), "names": list(self.action_names)},
             "anomaly": {"dtype": "bool", "shape": (1,), "names": None},

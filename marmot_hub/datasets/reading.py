@@ -11,27 +11,33 @@ import numpy as np
 from marmot_hub.datasets.recording import load_dataset, read_episodes
 
 IMAGE_KEY = "observation.images.front"
+CAMERAS = {"image": IMAGE_KEY, "image_left": "observation.images.left", "image_right": "observation.images.right"}
 
 
 def _decode(path: Path, table, shape: tuple[int, ...], rows: np.ndarray) -> dict[str, np.ndarray]:
     """The given rows of a dataset's table as arrays; images of the dataset's shape decoded from
-    their stored PNGs (much faster than LeRobotDataset's per-item torch conversion)."""
+    their stored PNGs (much faster than LeRobotDataset's per-item torch conversion), side cameras
+    too where the dataset has them."""
     part = table.take(rows)
-    images = np.empty((len(rows), *shape), np.uint8)
-    for i, cell in enumerate(part.column(IMAGE_KEY).to_pylist()):
-        decoded = cv2.imdecode(np.frombuffer(cell["bytes"], np.uint8), cv2.IMREAD_COLOR)
-        if decoded is None or decoded.shape != images.shape[1:]:
-            raise ValueError(f"{path}: frame {int(rows[i])} of {IMAGE_KEY} does not decode to a "
-                             f"{shape[0]}x{shape[1]} RGB image")
-        cv2.cvtColor(decoded, cv2.COLOR_BGR2RGB, dst=images[i])
+    cameras = {}
+    for name, key in CAMERAS.items():
+        if key not in part.column_names:
+            continue
+        images = cameras[name] = np.empty((len(rows), *shape), np.uint8)
+        for i, cell in enumerate(part.column(key).to_pylist()):
+            decoded = cv2.imdecode(np.frombuffer(cell["bytes"], np.uint8), cv2.IMREAD_COLOR)
+            if decoded is None or decoded.shape != images.shape[1:]:
+                raise ValueError(f"{path}: frame {int(rows[i])} of {key} does not decode to a "
+                                 f"{shape[0]}x{shape[1]} RGB image")
+            cv2.cvtColor(decoded, cv2.COLOR_BGR2RGB, dst=images[i])
 
     def column(name, dtype):
         return np.asarray(part.column(name).to_pylist(), dtype)
 
     return {
-        "image": images,
+        **cameras,
         "state": column("observation.state", np.float32).reshape(len(rows), -1),
-        "action": column("action", np.float32),
+        "action": column("action", np.float32).reshape(len(rows), -1),
         "anomaly": column("anomaly", bool).reshape(-1),
         "oob": column("oob", bool).reshape(-1),
         "episode_index": column("episode_index", np.int64),
@@ -46,8 +52,9 @@ def _table(path: Path):
 
 
 def read_frames(path: Path) -> dict[str, np.ndarray]:
-    """Every frame of a dataset folder: image uint8 (N,H,W,3), state, action, anomaly, oob,
-    episode_index, frame_index, in recording order, read through LeRobotDataset."""
+    """Every frame of a dataset folder: image uint8 (N,H,W,3) (and image_left, image_right where
+    recorded), state, action, anomaly, oob, episode_index, frame_index, in recording order, read
+    through LeRobotDataset."""
     table, shape = _table(path)
     return _decode(path, table, shape, np.arange(table.num_rows))
 

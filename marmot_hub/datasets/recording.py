@@ -27,6 +27,7 @@ ANNOTATIONS = "meta/marmot_episodes.json"
 _IMAGE_THREADS = 2  # PNG-encoding threads: 1.4x faster on 2 cores; more threads or processes add nothing
 _FIELDS = {"image": "observation.images.front", "state": "observation.state", "action": "action",
            "anomaly": "anomaly", "oob": "oob"}  # frames key -> LeRobot feature
+SIDE_FIELDS = {"image_left": "observation.images.left", "image_right": "observation.images.right"}  # training data with side cameras
 
 
 def _lerobot():
@@ -182,14 +183,14 @@ def _datasets_tamed(digest: str):
                 datasets.utils.enable_progress_bars()
 
 
-def _validate(frames: dict, features: dict) -> int:
+def _validate(frames: dict, fields: dict, features: dict) -> int:
     """Number of frames; ValueError naming the first field that is missing or mis-shaped."""
-    if set(frames) != set(_FIELDS):
-        raise ValueError(f"frames: expected keys {sorted(_FIELDS)}, got {sorted(frames)}")
+    if set(frames) != set(fields):
+        raise ValueError(f"frames: expected keys {sorted(fields)}, got {sorted(frames)}")
     n = len(frames["image"]) if isinstance(frames["image"], np.ndarray) and frames["image"].ndim else 0
-    for name, dtype in (("image", np.uint8), ("state", np.float32), ("action", np.float32), ("anomaly", np.bool_),
-                        ("oob", np.bool_)):
-        shape = tuple(features[_FIELDS[name]]["shape"]) if dtype != np.bool_ else ()
+    for name, dtype in (*((camera, np.uint8) for camera in fields if camera.startswith("image")), ("state", np.float32),
+                        ("action", np.float32), ("anomaly", np.bool_), ("oob", np.bool_)):
+        shape = tuple(features[fields[name]]["shape"]) if dtype != np.bool_ else ()
         a = frames[name]
         if not isinstance(a, np.ndarray) or a.dtype != dtype or a.shape != (n, *shape) or n == 0:
             got = f"{a.dtype} {a.shape}" if isinstance(a, np.ndarray) else type(a).__name__
@@ -202,13 +203,15 @@ class EpisodeWriter:
     """Writes episodes of a case study to one dataset folder; context manager; safe to resume."""
 
     def __init__(self, root: Path, repo_id: str, case_study, state_names: list[str], *, resume: bool = False,
-                 overwrite: bool = False):
+                 overwrite: bool = False, side_cameras: bool = False):
         """resume=True appends to the folder's dataset (creating it if missing); overwrite=True replaces it.
-        The features (camera shape, actions) and fps are the case study's (a CaseStudy)."""
+        The features (camera shape, actions) and fps are the case study's (a CaseStudy); side_cameras
+        adds its left and right cameras (training data as Udacity records it)."""
         if resume and overwrite:
             raise ValueError("EpisodeWriter: resume and overwrite exclude each other")
         self.root, self.repo_id, self.state_names = Path(root), repo_id, list(state_names)
-        self.case_study, self.features = case_study.name, case_study.features(self.state_names)
+        self.case_study, self.features = case_study.name, case_study.features(self.state_names, side_cameras)
+        self.fields = {**_FIELDS, **(SIDE_FIELDS if side_cameras else {})}
         self._closed = False
         if self.root.exists() and not _is_dataset(self.root) and any(self.root.iterdir()):
             raise FileExistsError(f"{self.root}: exists and is not a dataset; refusing to write into it")
@@ -240,13 +243,13 @@ class EpisodeWriter:
             raise RuntimeError(f"EpisodeWriter({self.root}) is closed")
         if annotation.case_study != self.case_study:
             raise ValueError(f"annotation: a {annotation.case_study} episode in a {self.case_study} dataset")
-        n, entry = _validate(frames, self.features), {**annotation.to_dict(), "episode_index": self.num_episodes}
+        n, entry = _validate(frames, self.fields, self.features), {**annotation.to_dict(), "episode_index": self.num_episodes}
         try:
             json.dumps(entry, default=_np_scalar)
         except (TypeError, ValueError) as e:
             raise ValueError(f"annotation: {e}") from None
         digest = hashlib.sha256(f"{self.num_episodes}\0{task}".encode())
-        for name in _FIELDS:
+        for name in self.fields:
             digest.update(np.ascontiguousarray(frames[name]).data)
         before = set(self.root.rglob("*.parquet"))
         with _datasets_tamed(digest.hexdigest()[:16]):
@@ -254,7 +257,7 @@ class EpisodeWriter:
                                    image_writer_threads=_IMAGE_THREADS)
             try:
                 for t in range(n):
-                    ds.add_frame({**{key: frames[name][t] for name, key in _FIELDS.items()}, "task": task,
+                    ds.add_frame({**{key: frames[name][t] for name, key in self.fields.items()}, "task": task,
                                   "anomaly": frames["anomaly"][t:t + 1], "oob": frames["oob"][t:t + 1]})
                 datasets.utils.disable_progress_bars()  # lerobot's resume switched them back on
                 ds.save_episode()

@@ -13,6 +13,7 @@ import pandas as pd
 from marmot_hub.errors import MarmotError
 
 ANOMALY_GROUPS = ("external_filter", "external_environmental", "internal")
+PROTOCOLS = ("per_recording",)  # the case-study protocols (SPEC §10) this module computes
 THRESHOLD_MARGIN = 1.1
 AUC_THRESHOLDS = 500
 

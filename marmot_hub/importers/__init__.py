@@ -7,6 +7,6 @@ from marmot_hub.importers.marmot_zenodo import import_marmot_zenodo
 from marmot_hub.importers.udacity_ase22 import import_udacity_ase22
 
 IMPORTERS = {"marmot-zenodo": import_marmot_zenodo, "udacity-ase22": import_udacity_ase22}
-DEFAULT_CASE_STUDY = {"marmot-zenodo": "leorover", "udacity-ase22": "leorover"}  # udacity: Dave-2 once it is registered
+DEFAULT_CASE_STUDY = {"marmot-zenodo": "leorover", "udacity-ase22": "dave2"}
 
 __all__ = ["DEFAULT_CASE_STUDY", "IMPORTERS", "import_marmot_zenodo", "import_udacity_ase22"]

@@ -6,7 +6,9 @@ up in SRC/IMG/). One episode per `lap`, frames in `frameId` order. `crashed` tur
 out-of-bounds or collision frame and turning 0 again a recovery: the per-frame `oob` flag is
 `crashed`, `oob_frame` the first such frame, and every OOB / recovery frame is listed in the
 annotation. The group is `nominal` when `sim_name` says so, else `external_environmental` (the
-simulator's weather effects). action = (throttle, steering_angle) in our (linear, angular) slots.
+simulator's weather effects). The action is the case study's: Dave-2's steering (the default; its
+160x320 frames are kept as they are), or LeoRover's (linear, angular) slots filled with
+(throttle, steering_angle) and the frames resized.
 """
 
 from __future__ import annotations
@@ -24,6 +26,7 @@ from marmot_hub.importers.frames import read_frame, write_dataset
 COLUMNS = ["frameId", "model", "anomaly_detector", "threshold", "sim_name", "lap", "waypoint", "loss", "cte",
            "steering_angle", "throttle", "brake", "speed", "crashed", "center", "tot_OBEs", "tot_crashes"]
 STATE_NAMES = ["cte", "speed", "waypoint", "loss"]
+ACTION_COLUMNS = {"steering": "steering_angle", "linear": "throttle", "angular": "steering_angle"}  # our action -> log column
 
 
 def _rows(log: Path) -> list[dict]:
@@ -62,7 +65,7 @@ def _episode(src: Path, log: Path, rows: list[dict], case) -> tuple[dict, Episod
     nominal = "nominal" in sim.lower()
     frames = {"image": np.stack(images),
               "state": np.asarray([[r[k] for k in STATE_NAMES] for r in rows], np.float32),
-              "action": np.asarray([[r["throttle"], r["steering_angle"]] for r in rows], np.float32),
+              "action": np.asarray([[r[ACTION_COLUMNS[a]] for a in case.action_names] for r in rows], np.float32),
               "anomaly": np.full(len(rows), not nominal), "oob": crashed}
     return frames, EpisodeAnnotation(case.name, "nominal" if nominal else "external_environmental", sim, len(rows),
                                      rows[0]["model"], None, anomaly=None if nominal else sim,

@@ -7,6 +7,7 @@ procedural spec so that anyone gets the same road from the same name; the render
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
+from typing import ClassVar
 from functools import lru_cache
 
 import numpy as np
@@ -17,9 +18,64 @@ HALF_WIDTH = 0.35  # centre line to the inner edge of a boundary tape (m): a 0.7
 TAPE_WIDTH = 0.05  # width of the tape (m), ordinary 48 mm tape
 
 
+class ClosedLine:
+    """What every closed road shares: a centre line sampled every `spacing` metres (counter-clockwise
+    unless reversed), its frames, arc positions, poses and bounds. Subclasses are frozen dataclasses
+    with `name`, `centre` and `direction` fields and the `tangent`, `normal`, `curvature` set here."""
+
+    spacing: ClassVar[float]
+    smoothing: ClassVar[int]  # samples averaged into the curvature
+
+    def __post_init__(self):
+        d = np.roll(self.centre, -1, 0) - np.roll(self.centre, 1, 0)
+        t = d / np.linalg.norm(d, axis=1, keepdims=True)
+        nxt = np.roll(t, -1, 0)
+        turn = np.arcsin(np.clip(t[:, 0] * nxt[:, 1] - t[:, 1] * nxt[:, 0], -1, 1))
+        object.__setattr__(self, "tangent", t)
+        object.__setattr__(self, "normal", np.stack([-t[:, 1], t[:, 0]], 1))  # left of the driving direction
+        window = np.ones(self.smoothing) / self.smoothing
+        object.__setattr__(self, "curvature", np.convolve(np.pad(turn, self.smoothing // 2, mode="wrap"), window, "valid") / self.spacing)
+
+    @property
+    def length(self) -> float:
+        return len(self.centre) * self.spacing
+
+    def index(self, s: float) -> int:
+        """The centre sample nearest to arc position s."""
+        return int(round(s / self.spacing)) % len(self.centre)
+
+    def locate(self, xy) -> tuple[float, float]:
+        """Arc position s (m) of the nearest centre point and the signed lateral offset (left +)."""
+        p = np.asarray(xy, dtype=np.float64)
+        i = int(np.argmin(((self.centre - p) ** 2).sum(1)))
+        rel = p - self.centre[i]
+        along = float(rel @ self.tangent[i])
+        return (i * self.spacing + along) % self.length, float(rel @ self.normal[i])
+
+    def frame_at(self, s: float) -> tuple[np.ndarray, float]:
+        """Centre point and heading of the road at arc position s."""
+        i = self.index(s)
+        t = self.tangent[i]
+        return self.centre[i], float(np.arctan2(t[1], t[0]))
+
+    def pose_at(self, s: float, lateral: float = 0.0, heading_offset: float = 0.0) -> np.ndarray:
+        """(x, y, yaw) at arc position s, shifted sideways (left +) and turned by heading_offset."""
+        c, yaw = self.frame_at(s)
+        x, y = c + lateral * self.normal[self.index(s)]
+        return np.array([x, y, yaw + heading_offset])
+
+    def reversed(self):
+        """The same road driven the other way round (the same road on the ground)."""
+        return replace(self, centre=np.roll(self.centre[::-1], 1, 0), direction="cw" if self.direction == "ccw" else "ccw")
+
+    def bounds(self, margin: float) -> tuple[float, float, float, float]:
+        lo, hi = self.centre.min(0) - margin, self.centre.max(0) + margin
+        return float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1])
+
+
 @dataclass(frozen=True)
-class Circuit:
-    """A closed road: centre line sampled every SPACING metres, and the tape strips on the floor."""
+class Circuit(ClosedLine):
+    """A closed lab road: centre line sampled every SPACING metres, and the tape strips on the floor."""
 
     name: str
     centre: np.ndarray  # (N, 2) closed polyline, counter-clockwise, uniform spacing
@@ -28,63 +84,23 @@ class Circuit:
     tape_width: float = TAPE_WIDTH
     direction: str = "ccw"
     tangent: np.ndarray = field(init=False, repr=False)
-    normal: np.ndarray = field(init=False, repr=False)  # left of the driving direction
+    normal: np.ndarray = field(init=False, repr=False)
     curvature: np.ndarray = field(init=False, repr=False)
-
-    def __post_init__(self):
-        d = np.roll(self.centre, -1, 0) - np.roll(self.centre, 1, 0)
-        t = d / np.linalg.norm(d, axis=1, keepdims=True)
-        nxt = np.roll(t, -1, 0)
-        turn = np.arcsin(np.clip(t[:, 0] * nxt[:, 1] - t[:, 1] * nxt[:, 0], -1, 1))
-        object.__setattr__(self, "tangent", t)
-        object.__setattr__(self, "normal", np.stack([-t[:, 1], t[:, 0]], 1))
-        object.__setattr__(self, "curvature", np.convolve(np.pad(turn, 5, mode="wrap"), np.ones(11) / 11, "valid") / SPACING)
-
-    @property
-    def length(self) -> float:
-        return len(self.centre) * SPACING
+    spacing: ClassVar[float] = SPACING
+    smoothing: ClassVar[int] = 11
 
     @property
     def boundary(self) -> float:
         """Lateral offset of the outer edge of the tape: beyond it a wheel is out of bounds."""
         return self.half_width + self.tape_width
 
-    def locate(self, xy) -> tuple[float, float]:
-        """Arc position s (m) of the nearest centre point and the signed lateral offset (left +)."""
-        p = np.asarray(xy, dtype=np.float64)
-        i = int(np.argmin(((self.centre - p) ** 2).sum(1)))
-        rel = p - self.centre[i]
-        along = float(rel @ self.tangent[i])
-        return (i * SPACING + along) % self.length, float(rel @ self.normal[i])
 
-    def frame_at(self, s: float) -> tuple[np.ndarray, float]:
-        """Centre point and heading of the road at arc position s."""
-        i = int(round(s / SPACING)) % len(self.centre)
-        t = self.tangent[i]
-        return self.centre[i], float(np.arctan2(t[1], t[0]))
-
-    def pose_at(self, s: float, lateral: float = 0.0, heading_offset: float = 0.0) -> np.ndarray:
-        """(x, y, yaw) at arc position s, shifted sideways (left +) and turned by heading_offset."""
-        c, yaw = self.frame_at(s)
-        i = int(round(s / SPACING)) % len(self.centre)
-        x, y = c + lateral * self.normal[i]
-        return np.array([x, y, yaw + heading_offset])
-
-    def reversed(self) -> Circuit:
-        """The same road driven the other way round (same tape on the floor)."""
-        return replace(self, centre=np.roll(self.centre[::-1], 1, 0), direction="cw" if self.direction == "ccw" else "ccw")
-
-    def bounds(self, margin: float) -> tuple[float, float, float, float]:
-        lo, hi = self.centre.min(0) - margin, self.centre.max(0) + margin
-        return float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1])
-
-
-def _resample(points: np.ndarray) -> np.ndarray:
-    """Closed polyline resampled to uniform SPACING by arc length, counter-clockwise."""
+def resample_closed(points: np.ndarray, spacing: float = SPACING) -> np.ndarray:
+    """Closed polyline resampled to uniform `spacing` by arc length, counter-clockwise."""
     closed = np.vstack([points, points[:1]])
     seg = np.linalg.norm(np.diff(closed, axis=0), axis=1)
     s = np.concatenate([[0], np.cumsum(seg)])
-    n = int(round(s[-1] / SPACING))
+    n = int(round(s[-1] / spacing))
     q = np.linspace(0, s[-1], n, endpoint=False)
     out = np.stack([np.interp(q, s, closed[:, 0]), np.interp(q, s, closed[:, 1])], 1)
     area = np.sum(out[:, 0] * np.roll(out[:, 1], -1) - np.roll(out[:, 0], -1) * out[:, 1])
@@ -148,7 +164,7 @@ def _radial_centre(spec: CircuitSpec) -> np.ndarray:
         k = np.arange(2, spec.harmonics + 1)
         amp = rng.uniform(0, spec.amplitude, len(k)) / np.sqrt(k - 1)
         radius = spec.size[0] * (1 + np.sum(amp[:, None] * np.cos(k[:, None] * phi + rng.uniform(0, 2 * np.pi, len(k))[:, None]), 0))
-        centre = _resample(np.stack([radius * np.cos(phi), radius * np.sin(phi)], 1))
+        centre = resample_closed(np.stack([radius * np.cos(phi), radius * np.sin(phi)], 1))
         circuit = Circuit("probe", centre, ())
         if np.abs(circuit.curvature).max() <= 1 / spec.min_radius and _clearance_ok(centre, 1.6):
             return centre
@@ -163,7 +179,7 @@ def _rectangle_centre(spec: CircuitSpec) -> np.ndarray:
     for cx, cy, a0 in corners:
         a = np.linspace(a0, a0 + np.pi / 2, 200)
         pts.append(np.stack([cx + r * np.cos(a), cy + r * np.sin(a)], 1))
-    return _resample(np.vstack(pts))
+    return resample_closed(np.vstack(pts))
 
 
 def _dash_gaps(start: float, end: float, period: float) -> list[tuple[float, float]]:

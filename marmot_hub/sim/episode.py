@@ -46,7 +46,9 @@ class LabWorld:
             raise unknown("circuit", name, self.circuits)
         return get_circuit(name, self.circuits[name])
 
-    def run_episode(self, scenario: Scenario, driver: Driver, seed: int) -> Episode:
+    def run_episode(self, scenario: Scenario, driver: Driver, seed: int, side_cameras: bool = False) -> Episode:
+        if side_cameras:
+            raise MarmotError("the lab rover has one camera: no side cameras to record")
         return run_episode(scenario, driver, seed, self)
 
     def scenario(self, circuit: str, anomalies: list[str] = (), **options) -> Scenario:

@@ -17,6 +17,7 @@ from marmot_hub.training.trainer import FitConfig
 class DrivingRecipe:
     """The case study's original driving model."""
 
+    augment_fraction: float = 0.0  # ThirdEye's driving augmentation on this fraction of samples (Dave-2: 0.6)
     fit: FitConfig = field(default_factory=FitConfig)
 
 
@@ -25,6 +26,7 @@ class EnsembleRecipe:
     """Members differing in initialisation seed and train/validation split."""
 
     members: int = 10
+    augment_fraction: float = 0.0
     fit: FitConfig = field(default_factory=FitConfig)
 
 
@@ -33,6 +35,7 @@ class MCDropoutRecipe:
     """A driving model with dropout between all layers, sampled at inference."""
 
     dropout: float = 0.1
+    augment_fraction: float = 0.0
     fit: FitConfig = field(default_factory=FitConfig)
 
 
@@ -46,6 +49,7 @@ class MutantRecipe:
     misbehaving: list[Mutation] = field(default_factory=list)
     non_misbehaving: list[Mutation] = field(default_factory=list)
     mcdropout: bool = True  # an MC-dropout counterpart per mutant configuration
+    augment_fraction: float = 0.0
     fit: FitConfig = field(default_factory=FitConfig)
 
 

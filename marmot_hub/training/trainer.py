@@ -43,7 +43,7 @@ def fit(model: torch.nn.Module, loss_fn: Callable, inputs: torch.Tensor, targets
         seed: int, desc: str, augment: Callable | None = None) -> FitResult:
     """Train in place and keep the weights of the best validation epoch.
 
-    loss_fn(model, x, y) -> scalar; augment(x, rng) -> x is applied to training batches only.
+    loss_fn(model, x, y) -> scalar; augment(x, y, rng) -> (x, y) is applied to training batches only.
     """
     rng = np.random.default_rng(seed)
     torch.manual_seed(seed)
@@ -61,10 +61,9 @@ def fit(model: torch.nn.Module, loss_fn: Callable, inputs: torch.Tensor, targets
     for epoch in bar:
         model.train()
         for batch in np.array_split(rng.permutation(train_idx), max(1, len(train_idx) // cfg.batch_size)):
-            x = inputs[batch]
+            x, y = inputs[batch], None if targets is None else targets[batch]
             if augment is not None:
-                x = augment(x, rng)
-            y = None if targets is None else targets[batch]
+                x, y = augment(x, y, rng)
             optimizer.zero_grad(set_to_none=True)
             with torch.autocast("cpu", dtype=torch.bfloat16, enabled=autocast):
                 loss = loss_fn(model, x, y)

@@ -19,7 +19,7 @@ from tqdm import tqdm
 from marmot_hub.datasets import dataset_fingerprint, read_frames
 from marmot_hub.errors import MarmotError
 from marmot_hub.models import ModelIndex, build_model
-from marmot_hub.training.augment import selforacle_augment
+from marmot_hub.training.augment import driving_augment, selforacle_augment
 from marmot_hub.training.cards import write_card
 from marmot_hub.training.mutations import AUTO, Mutation, apply_mutation
 from marmot_hub.training.recipes import load_recipe
@@ -39,7 +39,7 @@ class ModelSpec:
     belongs_to: str | None = None  # the driving model or mutant configuration it serves
     mutation: Mutation | None = None
     mutant_set: str | None = None  # misbehaving / non_misbehaving
-    augment: float = 0.0  # fraction of training samples augmented (SelfOracle's flip/translate/shadow/brightness)
+    augment: float = 0.0  # fraction of training samples augmented (SelfOracle's or, for driving models, ThirdEye's)
 
     def index_entry(self, result: FitResult) -> dict:
         return {
@@ -63,12 +63,13 @@ def plan_zoo(preset: str, case) -> list[ModelSpec]:
     mutants, selforacle = recipe["mutants"], recipe["selforacle"]
     original, config = case.driving_model, case.driving_config()
     mc_config = case.driving_config(dropout=mcdropout.dropout, mc_dropout=True)
-    specs = [ModelSpec(original, "driving", "driving", config, driving.fit, model_seed(original))]
+    specs = [ModelSpec(original, "driving", "driving", config, driving.fit, model_seed(original), augment=driving.augment_fraction)]
     for i in range(1, ensemble.members + 1):
         name = f"{original}-ensemble-{i}"
-        specs.append(ModelSpec(name, "ensemble_member", "ensemble", config, ensemble.fit, model_seed(name), original))
+        specs.append(ModelSpec(name, "ensemble_member", "ensemble", config, ensemble.fit, model_seed(name), original,
+                               augment=ensemble.augment_fraction))
     specs.append(ModelSpec(f"{original}-mcdropout", "mcdropout", "mcdropout", mc_config, mcdropout.fit,
-                           model_seed(f"{original}-mcdropout"), original))
+                           model_seed(f"{original}-mcdropout"), original, augment=mcdropout.augment_fraction))
     for mutant_set, mutations in (("misbehaving", mutants.misbehaving), ("non_misbehaving", mutants.non_misbehaving)):
         for mutation in mutations:
             if mutation.parameter != AUTO:  # `auto` ones come from the mutant search
@@ -87,10 +88,10 @@ def mutant_specs(mutation: Mutation, mutant_set: str | None, recipe, case, *, se
     group, specs = f"mutant-{mutation.slug}", []
     for k in range(1, recipe.models_per_config + 1 if seeds else 1):
         specs.append(ModelSpec(f"{group}-{k}", "mutant", "mutants", case.driving_config(), recipe.fit,
-                               model_seed(f"{group}-{k}"), group, mutation, mutant_set))
+                               model_seed(f"{group}-{k}"), group, mutation, mutant_set, recipe.augment_fraction))
     if mcdropout:
         specs.append(ModelSpec(f"{group}-mcdropout", "mcdropout", "mutants", case.driving_config(dropout=dropout, mc_dropout=True),
-                               recipe.fit, model_seed(f"{group}-mcdropout"), group, mutation, mutant_set))
+                               recipe.fit, model_seed(f"{group}-mcdropout"), group, mutation, mutant_set, recipe.augment_fraction))
     return specs
 
 
@@ -106,13 +107,18 @@ class TrainingSet:
                         for root, p in zip(roots, parts)]
         self.frames = np.concatenate([p["image"] for p in parts])
         self.labels = torch.from_numpy(np.concatenate([p["action"] for p in parts]))
+        sides = all("image_left" in p for p in parts)  # Udacity-style data: left and right cameras too
+        self.sides = [np.concatenate([p[name] for p in parts]) for name in ("image_left", "image_right")] if sides else []
         self._inputs = {}
 
     def inputs(self, model) -> torch.Tensor:
-        """The frames as the model's preprocessing gives them (shared by models of one input config)."""
+        """The frames as the model's preprocessing gives them (shared by models of one input config);
+        for a driving model on data with side cameras (N, 3, ...): centre, left, right."""
         key = (type(model), *(repr(getattr(model.config, f)) for f in model.preprocess_fields))
         if key not in self._inputs:
-            self._inputs[key] = model.preprocess(self.frames)
+            cameras = [self.frames, *self.sides] if model.drives else [self.frames]
+            inputs = [model.preprocess(frames) for frames in cameras]
+            self._inputs[key] = torch.stack(inputs, 1) if len(inputs) > 1 else inputs[0]
         return self._inputs[key]
 
 
@@ -123,7 +129,11 @@ def train_model(spec: ModelSpec, data: TrainingSet) -> tuple[torch.nn.Module, Fi
     labels = data.labels if model.drives else None
     inputs, labels, cfg = apply_mutation(spec.mutation, data.inputs(model), labels, spec.fit, np.random.default_rng(spec.seed),
                                          model.steering_index if model.drives else None)
-    augment = selforacle_augment(spec.augment) if spec.augment else None
+    augment = None
+    if spec.augment and model.drives:
+        augment = driving_augment(spec.augment, model.steering_index, data.frames.shape[1:3], model.input_span[0])
+    elif spec.augment:
+        augment = selforacle_augment(spec.augment, model.config.colour)
     return model, fit(model, type(model).training_loss, inputs, labels, cfg, spec.seed, spec.name, augment)
 
 

@@ -39,6 +39,7 @@ class Dave2CaseStudy(CaseStudy):
     protocol: str = "per_oob_episode"  # SPEC §10: several OOB episodes per recording
     anomaly_onset_s: float = 0.0  # weather holds for the whole run
     task: str = "Drive the car along the middle of the road."
+    side_cameras: bool = True  # training data from the centre, left and right cameras, as Udacity records it
 
     @property
     def world(self) -> RoadWorld:

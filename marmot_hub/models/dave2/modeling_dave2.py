@@ -78,6 +78,13 @@ class Dave2Net(MarmotModel):
         self.eval()
         return in_batches(lambda chunk: self(self.preprocess(chunk)).numpy(), check_frames(frames, FRAME_SHAPE))
 
+    @property
+    def input_span(self) -> tuple[int, int]:
+        """Rows and columns of the camera frame the input covers (augmentations scale by them)."""
+        return FRAME_SHAPE[0] - self.config.crop_top - self.config.crop_bottom, FRAME_SHAPE[1]
+
     def training_loss(self, images, labels):
-        """MSE (ThirdEye's recipe)."""
+        """MSE (ThirdEye's recipe). Training data with side cameras, (N, 3, ...) centre, left, right,
+        is validated on the centre camera (training batches are augmented to one camera each)."""
+        images = images[:, 0] if images.ndim == 5 else images
         return ((self(images).float() - labels) ** 2).mean()
