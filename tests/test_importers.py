@@ -97,7 +97,33 @@ def test_udacity_fixture_imports_laps_with_oob_and_recovery_frames(tmp_path):
     assert (first["num_frames"], second["num_frames"]) == (4, 4)
     assert (first["oob_frames"], first["recovery_frames"], first["oob_frame"]) == ([2], [], 2)
     assert (second["oob_frames"], second["recovery_frames"], second["oob_frame"]) == ([0, 3], [1], 0)
-    assert first["group"] == "external_environmental" and first["anomaly"] == "gauss-journal-track1-rain"
+    assert first["group"] == "external_environmental" and first["anomaly"] == "rain" and first["circuit"] == "gauss-journal-track1-rain"
+
+
+def test_a_whole_thirdeye_download_imports_each_recording_by_its_name(tmp_path):
+    """Every folder holding a driving_log.csv is a recording; ThirdEye's folder names say the group."""
+    root = tmp_path / "download"
+    make_udacity(root / "xai-track1-fog-40")
+    make_udacity(root / "mutants" / "udacity_change_label_mutated0_MP_12.5_4")
+    make_udacity(root / "track1-nominal-retrain")
+    code, out, err = marmot("import", "udacity-ase22", str(root), "--out", str(tmp_path / "out"))
+    assert code == 0, err
+    kinds = {}
+    for name in ("udacity-xai-track1-fog-40", "udacity-mutants-udacity_change_label_mutated0_MP_12.5_4", "udacity-track1-nominal-retrain"):
+        first = read_episodes(tmp_path / "out" / name)[0]
+        kinds[name] = (first["group"], first["anomaly"], first["severity"], first["driver"])
+    assert kinds == {
+        "udacity-xai-track1-fog-40": ("external_environmental", "fog", "40", "dave2"),
+        "udacity-mutants-udacity_change_label_mutated0_MP_12.5_4": ("internal", "change_label", "12.5_4",
+                                                                    "udacity_change_label_mutated0_MP_12.5_4"),
+        "udacity-track1-nominal-retrain": ("nominal", None, None, "dave2"),
+    }
+    make_udacity(tmp_path / "other" / "run-7")
+    log = tmp_path / "other" / "run-7" / "driving_log.csv"
+    log.write_text(log.read_text().replace("gauss-journal-track1-rain", "run-7"))
+    code, _, err = marmot("import", "udacity-ase22", str(tmp_path / "other"), "--out", str(tmp_path / "out2"))
+    assert code == 2 and "neither the folder name nor sim_name 'run-7'" in error_line(err)
+    assert not any((tmp_path / "out2").iterdir())
 
 
 def test_udacity_into_the_leorover_case_study(tmp_path):
