@@ -127,8 +127,10 @@ def test_mutation_parameters_may_be_auto_but_nothing_else_textual():
     assert Mutation("TUD", "auto").parameter == "auto"
     with pytest.raises(MarmotError, match="number or 'auto'"):
         Mutation("TUD", "most")
-    for op in OPERATORS.values():  # every operator's search range is valid for it, from harmless to strong
-        assert op.check(op.strong) is None and (op.weak is None or op.check(op.weak) is None)
+    for op in OPERATORS.values():  # every searchable operator's range is valid for it, from harmless to strong
+        assert op.strong is None or (op.check(op.strong) is None and (op.weak is None or op.check(op.weak) is None))
+    with pytest.raises(MarmotError, match="no search range"):
+        Mutation("ACH", "auto")  # a choice of activations: nothing to bisect
 
 
 def test_searched_mutants_are_left_to_the_search_and_every_preset_loads():

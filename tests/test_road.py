@@ -276,8 +276,11 @@ def test_record_and_train_dave2(tmp_path):
         code, _, err = marmot(stage, "--case-study", "dave2", "--preset", "smoke", "--out", str(run))
         assert code == 0, err[-2000:]
     names = {e["name"] for e in json.loads((run / "models" / "index.json").read_text())}
-    assert names == {"dave2", "dave2-ensemble-1", "dave2-ensemble-2", "dave2-mcdropout",
-                     "selforacle-sae", "selforacle-dae", "selforacle-cae", "selforacle-vae"}
+    mutants = {n for n in names if n.startswith("mutant-")}
+    assert names - mutants == {"dave2", "dave2-ensemble-1", "dave2-ensemble-2", "dave2-mcdropout",
+                               "selforacle-sae", "selforacle-dae", "selforacle-cae", "selforacle-vae"}
+    assert len(mutants) == 18 and "mutant-ach-softmax-1" in mutants and "mutant-rcd-1-1" in mutants
+    assert load_model(run / "models" / "mutant-ach-softmax-1").config.layer_activation == {"4": "softmax"}
     model = load_model(run / "models" / "dave2")
     data = TrainingSet(run)
     assert data.inputs(model).shape[1:] == (3, 3, 80, 160)  # centre, left, right
@@ -288,3 +291,36 @@ def test_record_and_train_dave2(tmp_path):
                             "--laps", "0.05", "--json")
     assert code == 0, err
     assert json.loads(out)["frames"] > 0
+
+
+def test_thirdeyes_deepcrime_mutants_of_dave2():
+    """ACH changes Keras layer 4's activation, RAW regularises layer 3 (Keras' 0.01), RCD the dropout
+    rate (1.0 -> 0.99), LCH the loss; TCL on a one-output model is Gaussian label noise."""
+    from marmot_hub.training.mutations import Mutation, apply_mutation
+    from marmot_hub.training.trainer import FitConfig
+
+    base = CASE.driving_config()
+    ach = build_model(Mutation("ACH", "softsign").configure(base))
+    assert isinstance(ach.layers[7], torch.nn.Softsign) and isinstance(ach.layers[5], torch.nn.ELU)  # conv 4 only
+    torch.manual_seed(0)
+    plain, raw = build_model(base), build_model(Mutation("RAW", "l1").configure(base))
+    raw.load_state_dict(plain.state_dict())
+    plain.eval(), raw.eval()  # no dropout: the losses differ by the penalty alone
+    x, y = torch.zeros((2, 3, 80, 160), dtype=torch.uint8), torch.zeros((2, 1))
+    conv3 = raw.layers[4]
+    assert conv3.out_channels == 48
+    with torch.no_grad():
+        penalty = float(raw.training_loss(x, y) - plain.training_loss(x, y))
+    assert penalty == pytest.approx(0.01 * float(conv3.weight.detach().abs().sum()), rel=1e-4)
+    assert build_model(Mutation("RCD", 1.0).configure(base)).layers[10].p == 0.99
+    lch = build_model(Mutation("LCH", "mae").configure(base))
+    lch.load_state_dict(plain.state_dict())
+    lch.eval()
+    target = torch.full((2, 1), 0.5)
+    with torch.no_grad():
+        assert float(lch.training_loss(x, target)) == pytest.approx(float((plain(x) - target).abs().mean()), rel=1e-5)
+    labels = torch.from_numpy(np.random.default_rng(0).normal(0, 0.2, (20000, 1)).astype(np.float32))
+    _, noisy, _ = apply_mutation(Mutation("TCL", 0.25), x, labels, FitConfig(), np.random.default_rng(1), 0)
+    assert float((noisy - labels).std()) == pytest.approx(0.25 * float(labels.std()), rel=0.03)
+    with pytest.raises(MarmotError, match="one of exponential, hard_sigmoid"):
+        Mutation("ACH", "swish")

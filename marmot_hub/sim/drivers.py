@@ -38,6 +38,33 @@ class ExpertConfig:
     perturb_max_offset: float = 0.22  # m; a perturbation ends once the rover is this far off centre
 
 
+class SteeringPerturbations:
+    """Seeded perturbations of an expert's executed steering, for recovery data: started at `rate`
+    per second, each of a `magnitude` drawn from a range (either sign) for a drawn number of
+    `seconds`, ended early once the vehicle is `max_offset` off the centre line."""
+
+    def __init__(self, rate: float, magnitude: tuple[float, float], seconds: tuple[float, float], max_offset: float,
+                 rng: np.random.Generator, fps: int):
+        self.rate, self.magnitude, self.seconds, self.max_offset = rate, magnitude, seconds, max_offset
+        self.rng, self.fps = rng, fps
+        self._offset, self._left = 0.0, 0
+
+    def offset(self, lateral: Callable[[], float]) -> float:
+        """The steering to add this frame (0.0 when none runs); `lateral()` gives the offset from centre."""
+        if self.rate <= 0:
+            return 0.0
+        if self._left == 0 and self.rng.random() < self.rate * (1 / self.fps):
+            self._offset = self.rng.choice([-1, 1]) * self.rng.uniform(*self.magnitude)
+            self._left = int(self.rng.uniform(*self.seconds) * self.fps)
+        if self._left > 0:
+            if abs(lateral()) > self.max_offset:
+                self._left = 0
+            else:
+                self._left -= 1
+                return self._offset
+        return 0.0
+
+
 class Expert:
     """The expert driver; with perturb_rate > 0 it also injects seeded steering perturbations."""
 
@@ -45,8 +72,9 @@ class Expert:
         self.config = config
 
     def reset(self, circuit: Circuit, rng: np.random.Generator, world) -> None:
-        self.circuit, self.rng, self.rover, self.fps = circuit, rng, world.rover, world.fps
-        self._offset, self._left = 0.0, 0
+        self.circuit, self.rover, cfg = circuit, world.rover, self.config
+        self.perturbations = SteeringPerturbations(cfg.perturb_rate, cfg.perturb_angular, cfg.perturb_seconds,
+                                                   cfg.perturb_max_offset, rng, world.fps)
 
     def command(self, pose: np.ndarray) -> np.ndarray:
         """The expert's (linear, angular) at pose."""
@@ -70,17 +98,9 @@ class Expert:
     def act(self, frame, pose):
         label = self.command(pose)
         executed = label.copy()
-        cfg = self.config
-        if cfg.perturb_rate > 0:
-            if self._left == 0 and self.rng.random() < cfg.perturb_rate * (1 / self.fps):
-                self._offset = self.rng.choice([-1, 1]) * self.rng.uniform(*cfg.perturb_angular)
-                self._left = int(self.rng.uniform(*cfg.perturb_seconds) * self.fps)
-            if self._left > 0:
-                if abs(self.circuit.locate(pose[:2])[1]) > cfg.perturb_max_offset:
-                    self._left = 0
-                else:
-                    self._left -= 1
-                    executed[1] = np.float32(self.rover.clip(executed[0], executed[1] + self._offset)[1])
+        offset = self.perturbations.offset(lambda: self.circuit.locate(pose[:2])[1])
+        if offset:
+            executed[1] = np.float32(self.rover.clip(executed[0], executed[1] + offset)[1])
         return label, executed
 
 

@@ -7,6 +7,11 @@ the sharp-turn samples (unbalanced data), TRD a fraction of all samples, HNE tra
 Mutations act on the whole training set before the train/validation split, as DeepCrime does. A
 new operator is one `@operator` function: (parameter, inputs, labels, fit config, rng, steering
 column) -> (inputs, labels, fit config).
+
+DeepCrime's network mutations that ThirdEye applied to Dave-2 change the model's config instead
+(`@network_operator`: (parameter, config) -> config): ACH a layer's activation, RAW adds weight
+regularisation to a layer, RCD changes the dropout rate, LCH the loss; the layers are those
+DeepCrime's Udacity properties name.
 """
 
 from __future__ import annotations
@@ -21,21 +26,32 @@ from marmot_hub.errors import MarmotError, unknown
 from marmot_hub.training.trainer import FitConfig
 
 
+def _unchanged(parameter, inputs, labels, fit, rng, steering):
+    return inputs, labels, fit
+
+
 @dataclass(frozen=True)
 class Operator:
     name: str
     mutate: Callable[[float, torch.Tensor, torch.Tensor, FitConfig, np.random.Generator, int],
                      tuple[torch.Tensor, torch.Tensor, FitConfig]]
-    parameter: str  # "fraction": in (0, 1); "positive": > 0; "count": an integer >= 1
+    parameter: str  # "fraction": in (0, 1); "rate": in (0, 1]; "positive": > 0; "count": an integer >= 1; "choice"
     weak: float | None  # the mutant search's range: from a value expected to be harmless (None: the
-    strong: float  # recipe's epochs) to the strongest it tries
+    strong: float | None  # recipe's epochs) to the strongest it tries (None: not searchable)
     log: bool = False  # search on a log scale (learning rates)
+    configure: Callable | None = None  # network mutations: (parameter, model config) -> model config
+    choices: tuple[str, ...] = ()  # the values of a "choice" parameter
 
-    def check(self, value: float) -> str | None:
+    def check(self, value) -> str | None:
         """Why a parameter value is invalid, or None."""
-        valid = {"fraction": 0 < value < 1, "positive": value > 0, "count": value >= 1 and float(value).is_integer()}
-        return None if valid[self.parameter] else {"fraction": "a fraction in (0, 1)", "positive": "positive",
-                                                   "count": "an integer >= 1"}[self.parameter]
+        if self.parameter == "choice":
+            return None if value in self.choices else f"one of {', '.join(self.choices)}"
+        if isinstance(value, str):
+            return "a number or 'auto'"
+        valid = {"fraction": 0 < value < 1, "rate": 0 < value <= 1, "positive": value > 0,
+                 "count": value >= 1 and float(value).is_integer()}
+        return None if valid[self.parameter] else {"fraction": "a fraction in (0, 1)", "rate": "a rate in (0, 1]",
+                                                   "positive": "positive", "count": "an integer >= 1"}[self.parameter]
 
 
 OPERATORS: dict[str, Operator] = {}
@@ -48,6 +64,16 @@ def operator(name: str, parameter: str = "fraction", weak: float | None = 0.05, 
     def wrap(mutate):
         OPERATORS[name] = Operator(name, mutate, parameter, weak, strong, log)
         return mutate
+
+    return wrap
+
+
+def network_operator(name: str, parameter: str = "choice", choices: tuple[str, ...] = ()):
+    """Decorator registering a mutation of the network itself: (parameter, config) -> config."""
+
+    def wrap(configure):
+        OPERATORS[name] = Operator(name, _unchanged, parameter, None, None, configure=configure, choices=choices)
+        return configure
 
     return wrap
 
@@ -98,13 +124,42 @@ def add_input_noise(rate, masks, labels, fit, rng, steering):
 
 @operator("TCL")
 def change_labels(rate, inputs, labels, fit, rng, steering):
-    """Random commands (linear U[0, 0.5), angular U[-2, 2)) for a fraction `rate` of the samples."""
+    """Random commands (linear U[0, 0.5), angular U[-2, 2)) for a fraction `rate` of the samples
+    (the paper's LeoRover form). A model with the steering as its only output (Dave-2) gets
+    DeepCrime's regression form instead: Gaussian noise of std(labels) x `rate` on every label."""
+    if labels.shape[1] == 1:
+        noise = rng.normal(0.0, float(labels.std()) * rate, labels.shape).astype(np.float32)
+        return inputs, labels + torch.from_numpy(noise), fit
     noisy_labels = labels.clone()
     picked = torch.from_numpy(rng.random(len(labels)) < rate)
     count = int(picked.sum())
     noisy_labels[picked, 0] = torch.from_numpy(rng.uniform(0.0, 0.5, count).astype(np.float32))
     noisy_labels[picked, 1] = torch.from_numpy(rng.uniform(-2.0, 2.0, count).astype(np.float32))
     return inputs, noisy_labels, fit
+
+
+ACTIVATION_LAYER, REGULARISED_LAYER = "4", "3"  # DeepCrime's Udacity properties (Keras layer index)
+
+
+@network_operator("ACH", choices=("exponential", "hard_sigmoid", "relu", "selu", "sigmoid", "softmax", "softsign", "tanh"))
+def change_activation_function(activation, config):
+    return replace(config, layer_activation={**config.layer_activation, ACTIVATION_LAYER: activation})
+
+
+@network_operator("RAW", choices=("l1", "l2", "l1_l2"))
+def add_weights_regularisation(kind, config):
+    return replace(config, layer_regularisation={**config.layer_regularisation, REGULARISED_LAYER: kind})
+
+
+@network_operator("RCD", parameter="rate")
+def change_dropout_rate(rate, config):
+    """The rate of the dropout layer (Keras layer 6); 1.0, which would zero the layer, is 0.99."""
+    return replace(config, dropout=min(float(rate), 0.99))
+
+
+@network_operator("LCH", choices=("mae",))
+def change_loss_function(loss, config):
+    return replace(config, loss=loss)
 
 
 AUTO = "auto"  # a parameter the mutant search finds
@@ -118,17 +173,24 @@ class Mutation:
     def __post_init__(self):
         if self.operator not in OPERATORS:
             raise unknown("mutation operator", self.operator, OPERATORS)
+        op = OPERATORS[self.operator]
         if self.parameter == AUTO:
+            if op.strong is None:
+                raise MarmotError(f"mutation {self.operator}: has no search range; give its parameter")
             return
-        if isinstance(self.parameter, str):
-            raise MarmotError(f"mutation {self.operator}: parameter must be a number or 'auto', got {self.parameter!r}")
-        problem = OPERATORS[self.operator].check(self.parameter)
+        problem = op.check(self.parameter)
         if problem:
             raise MarmotError(f"mutation {self.operator}: parameter is {problem}, got {self.parameter}")
 
     @property
     def slug(self) -> str:
-        return f"{self.operator.lower()}-{self.parameter:g}"
+        value = self.parameter if isinstance(self.parameter, str) else f"{self.parameter:g}"
+        return f"{self.operator.lower()}-{value}"
+
+    def configure(self, config):
+        """The model config this mutation trains (network mutations change it, the others keep it)."""
+        op = OPERATORS[self.operator]
+        return config if op.configure is None else op.configure(self.parameter, config)
 
 
 def apply_mutation(mutation: Mutation | None, inputs: torch.Tensor, labels: torch.Tensor, fit: FitConfig,

@@ -87,10 +87,11 @@ def mutant_specs(mutation: Mutation, mutant_set: str | None, recipe, case, *, se
     """The models of one mutant configuration: its seeds and (optionally) its MC-dropout counterpart."""
     group, specs = f"mutant-{mutation.slug}", []
     for k in range(1, recipe.models_per_config + 1 if seeds else 1):
-        specs.append(ModelSpec(f"{group}-{k}", "mutant", "mutants", case.driving_config(), recipe.fit,
+        specs.append(ModelSpec(f"{group}-{k}", "mutant", "mutants", mutation.configure(case.driving_config()), recipe.fit,
                                model_seed(f"{group}-{k}"), group, mutation, mutant_set, recipe.augment_fraction))
     if mcdropout:
-        specs.append(ModelSpec(f"{group}-mcdropout", "mcdropout", "mutants", case.driving_config(dropout=dropout, mc_dropout=True),
+        specs.append(ModelSpec(f"{group}-mcdropout", "mcdropout", "mutants",
+                               mutation.configure(case.driving_config(dropout=dropout, mc_dropout=True)),
                                recipe.fit, model_seed(f"{group}-mcdropout"), group, mutation, mutant_set, recipe.augment_fraction))
     return specs
 

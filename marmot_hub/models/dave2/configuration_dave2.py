@@ -1,6 +1,6 @@
 """Configuration of NVIDIA's Dave-2 as ThirdEye trains it for the Udacity simulator (SPEC §11b)."""
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 
 @dataclass
@@ -12,3 +12,8 @@ class Dave2Config:
     activation: str = "elu"  # of every hidden layer (ThirdEye's MC-dropout model: relu)
     dropout: float = 0.05  # after the last convolution
     mc_dropout: bool = False  # dropout after every hidden layer, sampled at inference by MC Dropout
+    # DeepCrime's network mutations, by the Keras model's layer index (0 the normalising Lambda,
+    # 1-5 the convolutions, 6 the dropout, 7 flatten, 8-10 the hidden dense layers)
+    layer_activation: dict[str, str] = field(default_factory=dict)  # layer -> activation (ACH)
+    layer_regularisation: dict[str, str] = field(default_factory=dict)  # layer -> l1, l2 or l1_l2 (RAW)
+    loss: str = "mse"  # or "mae" (LCH)

@@ -16,7 +16,25 @@ from marmot_hub.models.hub import MarmotModel, check_frames, in_batches
 FRAME_SHAPE = (160, 320, 3)  # the Udacity simulator's camera frame
 CONVOLUTIONS = ((24, 5, 2), (36, 5, 2), (48, 5, 2), (64, 3, 1), (64, 3, 1))  # channels, kernel, stride
 DENSE = (100, 50, 10)
-ACTIVATIONS = {"elu": nn.ELU, "relu": nn.ReLU}
+KERAS_HIDDEN = (1, 2, 3, 4, 5, 8, 9, 10)  # Keras layer index of each hidden conv / dense layer, in order
+REGULARISATION = 0.01  # Keras' default factor of l1, l2 and l1_l2 (what DeepCrime adds)
+
+
+class _Elementwise(nn.Module):
+    def __init__(self, fn):
+        super().__init__()
+        self.fn = fn
+
+    def forward(self, x):
+        return self.fn(x)
+
+
+ACTIVATIONS = {  # Keras' activations (DeepCrime's ACH choices); softmax over the channels, as Keras' last axis
+    "elu": nn.ELU, "relu": nn.ReLU, "selu": nn.SELU, "sigmoid": nn.Sigmoid, "tanh": nn.Tanh, "softsign": nn.Softsign,
+    "softmax": lambda: nn.Softmax(dim=1), "exponential": lambda: _Elementwise(torch.exp),
+    "hard_sigmoid": lambda: _Elementwise(lambda x: torch.clamp(0.2 * x + 0.5, 0.0, 1.0)),
+}
+LOSSES = {"mse": lambda error: (error**2).mean(), "mae": lambda error: error.abs().mean()}
 
 
 def _output_size(size: int) -> int:
@@ -34,13 +52,26 @@ class Dave2Net(MarmotModel):
 
     def __init__(self, config: Dave2Config):
         super().__init__()
-        if config.activation not in ACTIVATIONS:
-            raise ValueError(f"Dave2Config.activation: expected one of {', '.join(ACTIVATIONS)}, got {config.activation!r}")
+        for name in (config.activation, *config.layer_activation.values()):
+            if name not in ACTIVATIONS:
+                raise ValueError(f"Dave2Config: activation {name!r} is not one of {', '.join(ACTIVATIONS)}")
+        if config.loss not in LOSSES or set(config.layer_regularisation.values()) - {"l1", "l2", "l1_l2"}:
+            raise ValueError(f"Dave2Config: loss must be one of {', '.join(LOSSES)}, regularisation l1, l2 or l1_l2")
         self.config = config
-        act, every = ACTIVATIONS[config.activation], config.dropout if config.mc_dropout else 0.0
+        every = config.dropout if config.mc_dropout else 0.0
+        hidden = iter(KERAS_HIDDEN)
+        self.regularised = []  # (weights, kind) of the layers DeepCrime's RAW regularises
+
+        def block(layer):
+            index = str(next(hidden))
+            if index in config.layer_regularisation:
+                self.regularised.append((layer.weight, config.layer_regularisation[index]))
+            act = ACTIVATIONS[config.layer_activation.get(index, config.activation)]()
+            return [layer, act] + ([nn.Dropout(every)] if every else [])
+
         layers, channels = [], 3
         for out, kernel, stride in CONVOLUTIONS:
-            layers += [nn.Conv2d(channels, out, kernel, stride), act()] + ([nn.Dropout(every)] if every else [])
+            layers += block(nn.Conv2d(channels, out, kernel, stride))
             channels = out
         if not every:
             layers.append(nn.Dropout(config.dropout))
@@ -48,7 +79,7 @@ class Dave2Net(MarmotModel):
         layers.append(nn.Flatten())
         width = channels * h * w
         for out in DENSE:
-            layers += [nn.Linear(width, out), act()] + ([nn.Dropout(every)] if every else [])
+            layers += block(nn.Linear(width, out))
             width = out
         layers.append(nn.Linear(width, 1))
         self.layers = nn.Sequential(*layers)
@@ -84,7 +115,14 @@ class Dave2Net(MarmotModel):
         return FRAME_SHAPE[0] - self.config.crop_top - self.config.crop_bottom, FRAME_SHAPE[1]
 
     def training_loss(self, images, labels):
-        """MSE (ThirdEye's recipe). Training data with side cameras, (N, 3, ...) centre, left, right,
-        is validated on the centre camera (training batches are augmented to one camera each)."""
+        """MSE (ThirdEye's recipe; MAE for DeepCrime's LCH), plus any regularisation RAW added.
+        Training data with side cameras, (N, 3, ...) centre, left, right, is validated on the
+        centre camera (training batches are augmented to one camera each)."""
         images = images[:, 0] if images.ndim == 5 else images
-        return ((self(images).float() - labels) ** 2).mean()
+        loss = LOSSES[self.config.loss](self(images).float() - labels)
+        for weights, kind in self.regularised:
+            if "l1" in kind:
+                loss = loss + REGULARISATION * weights.abs().sum()
+            if "l2" in kind:
+                loss = loss + REGULARISATION * (weights**2).sum()
+        return loss

@@ -7,6 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from marmot_hub.sim.drivers import SteeringPerturbations
 from marmot_hub.sim.road.track import SPACING, RoadTrack
 
 
@@ -24,8 +25,9 @@ class RoadExpert:
         self.config = config
 
     def reset(self, track: RoadTrack, rng: np.random.Generator, world) -> None:
-        self.track, self.rng, self.car, self.fps = track, rng, world.car, world.fps
-        self._offset, self._left = 0.0, 0
+        self.track, self.car, cfg = track, world.car, self.config
+        self.perturbations = SteeringPerturbations(cfg.perturb_rate, cfg.perturb_steering, cfg.perturb_seconds,
+                                                   cfg.perturb_max_cte, rng, world.fps)
 
     def command(self, pose: np.ndarray) -> float:
         """The steering that puts the car on the centre line `lookahead` metres ahead."""
@@ -40,16 +42,5 @@ class RoadExpert:
 
     def act(self, frame, pose):
         label = self.car.clip([self.command(pose)])
-        executed = label.copy()
-        cfg = self.config
-        if cfg.perturb_rate > 0:
-            if self._left == 0 and self.rng.random() < cfg.perturb_rate / self.fps:
-                self._offset = self.rng.choice([-1, 1]) * self.rng.uniform(*cfg.perturb_steering)
-                self._left = int(self.rng.uniform(*cfg.perturb_seconds) * self.fps)
-            if self._left > 0:
-                if abs(self.track.locate(pose[:2])[1]) > cfg.perturb_max_cte:
-                    self._left = 0
-                else:
-                    self._left -= 1
-                    executed = self.car.clip(executed + self._offset)
-        return label, executed
+        offset = self.perturbations.offset(lambda: self.track.locate(pose[:2])[1])
+        return label, self.car.clip(label + offset) if offset else label.copy()

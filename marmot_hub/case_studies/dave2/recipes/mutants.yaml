@@ -1,17 +1,81 @@
-# ThirdEye's 18 DeepCrime mutants of Dave-2 (regularisation, activation, dropout rate, labels, loss)
-# need their operators first; until then no mutants are trained for this case study.
+# The 18 DeepCrime mutants of Dave-2 that ThirdEye drove (tsigalko18/ase22 README,
+# udacity_<operator>_mutated0_MP_<parameters>): RAW add_weights_regularisation (Keras layer 3),
+# ACH change_activation_function (layer 4), RCD change_dropout_rate (layer 6; 1.0 is 0.99),
+# TCL change_label (regression form: Gaussian label noise, std(y) x 12.5 % / 25 %), LCH
+# change_loss_function. The paper drives each for one lap as an internal anomaly and files the drive by
+# what happened, so all 18 are listed as aimed at the misbehaving set. Each gets ThirdEye's recipe.
 smoke:
   models_per_config: 1
-  misbehaving: []
+  misbehaving:
+    - {operator: RAW, parameter: l1}
+    - {operator: RAW, parameter: l1_l2}
+    - {operator: RAW, parameter: l2}
+    - {operator: ACH, parameter: exponential}
+    - {operator: ACH, parameter: hard_sigmoid}
+    - {operator: ACH, parameter: relu}
+    - {operator: ACH, parameter: selu}
+    - {operator: ACH, parameter: sigmoid}
+    - {operator: ACH, parameter: softmax}
+    - {operator: ACH, parameter: softsign}
+    - {operator: ACH, parameter: tanh}
+    - {operator: RCD, parameter: 0.125}
+    - {operator: RCD, parameter: 0.25}
+    - {operator: RCD, parameter: 0.75}
+    - {operator: RCD, parameter: 1.0}
+    - {operator: TCL, parameter: 0.125}
+    - {operator: TCL, parameter: 0.25}
+    - {operator: LCH, parameter: mae}
   non_misbehaving: []
   mcdropout: false
+  augment_fraction: 0.6
+  fit: {epochs: 1, patience: 1, lr: 0.0001, batch_size: 128, max_samples: 300}
 quick:
   models_per_config: 1
-  misbehaving: []
+  misbehaving:
+    - {operator: RAW, parameter: l1}
+    - {operator: RAW, parameter: l1_l2}
+    - {operator: RAW, parameter: l2}
+    - {operator: ACH, parameter: exponential}
+    - {operator: ACH, parameter: hard_sigmoid}
+    - {operator: ACH, parameter: relu}
+    - {operator: ACH, parameter: selu}
+    - {operator: ACH, parameter: sigmoid}
+    - {operator: ACH, parameter: softmax}
+    - {operator: ACH, parameter: softsign}
+    - {operator: ACH, parameter: tanh}
+    - {operator: RCD, parameter: 0.125}
+    - {operator: RCD, parameter: 0.25}
+    - {operator: RCD, parameter: 0.75}
+    - {operator: RCD, parameter: 1.0}
+    - {operator: TCL, parameter: 0.125}
+    - {operator: TCL, parameter: 0.25}
+    - {operator: LCH, parameter: mae}
   non_misbehaving: []
   mcdropout: false
+  augment_fraction: 0.6
+  fit: {epochs: 5, patience: 2, lr: 0.0001, batch_size: 128}
 paper:
   models_per_config: 1
-  misbehaving: []
+  misbehaving:
+    - {operator: RAW, parameter: l1}
+    - {operator: RAW, parameter: l1_l2}
+    - {operator: RAW, parameter: l2}
+    - {operator: ACH, parameter: exponential}
+    - {operator: ACH, parameter: hard_sigmoid}
+    - {operator: ACH, parameter: relu}
+    - {operator: ACH, parameter: selu}
+    - {operator: ACH, parameter: sigmoid}
+    - {operator: ACH, parameter: softmax}
+    - {operator: ACH, parameter: softsign}
+    - {operator: ACH, parameter: tanh}
+    - {operator: RCD, parameter: 0.125}
+    - {operator: RCD, parameter: 0.25}
+    - {operator: RCD, parameter: 0.75}
+    - {operator: RCD, parameter: 1.0}
+    - {operator: TCL, parameter: 0.125}
+    - {operator: TCL, parameter: 0.25}
+    - {operator: LCH, parameter: mae}
   non_misbehaving: []
   mcdropout: false
+  augment_fraction: 0.6
+  fit: {epochs: 50, patience: 10, plateau_patience: 4, lr: 0.0001, batch_size: 128}
