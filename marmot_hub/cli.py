@@ -45,6 +45,12 @@ def _run_case_study(args, run: Path):
     return run_case_study(_writable_dir(run), args.case_study)
 
 
+def _check_protocol(case):
+    from marmot_hub.evaluation.protocol import check_protocol
+
+    check_protocol(case)
+
+
 def cmd_case_studies(args):
     from marmot_hub.case_studies import case_study_names, get_case_study
 
@@ -64,6 +70,8 @@ def cmd_record(args):
     from marmot_hub.record import load_preset, record_evaluation, record_training
 
     case = _run_case_study(args, args.out)
+    if args.evaluation:
+        _check_protocol(case)
     preset = load_preset(args.preset, case)
     record = record_evaluation if args.evaluation else record_training
     paths = record(preset, args.out, case, args.seed, overwrite=args.overwrite, resume=args.resume)
@@ -138,6 +146,7 @@ def cmd_calibrate(args):
     from marmot_hub.record import load_preset
 
     case = _run_case_study(args, args.run)
+    _check_protocol(case)
     preset = load_preset(args.preset, case)
     found = calibrate_anomalies(args.run, preset.evaluation, preset.calibration, case, args.seed)
     _print_frontiers(found, ("group", "kind", "circuit", "placement", "role", "intensity", "paper_level", "oob_rate", "laps"), args)
@@ -148,6 +157,7 @@ def cmd_mutate(args):
     from marmot_hub.record import load_preset
 
     case = _run_case_study(args, args.run)
+    _check_protocol(case)
     found = search_mutants(args.run, args.preset, load_preset(args.preset, case).evaluation, case, args.seed)
     _print_frontiers(found, ("operator", "parameter", "role", "killed", "p_value", "oob_rate", "steering_correlation",
                              "median_frames_to_oob"), args)
@@ -176,6 +186,9 @@ def cmd_evaluate(args):
 
     if not args.run.is_dir():
         raise MarmotError(f"{args.run}: no such run folder")
+    from marmot_hub.case_studies import run_case_study
+
+    _check_protocol(run_case_study(args.run))
     metrics = evaluate_run(args.run, args.monitor)
     print(f"{len(metrics['thresholds'])} monitors evaluated: {args.run / 'metrics.json'}, {args.run / 'report.md'}")
 

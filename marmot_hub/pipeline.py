@@ -11,9 +11,8 @@ import json
 import time
 from pathlib import Path
 
-from marmot_hub.errors import MarmotError
 from marmot_hub.evaluation import evaluate_run, score_run
-from marmot_hub.evaluation.protocol import PROTOCOLS
+from marmot_hub.evaluation.protocol import check_protocol
 from marmot_hub.files import write_json_atomic
 from marmot_hub.frontier.calibration import calibrate_anomalies
 from marmot_hub.frontier.mutants import search_mutants
@@ -36,9 +35,7 @@ def _mark(out: Path, stage: str, info: dict) -> None:
 def run_benchmark(preset_name: str, out: Path, case, seed: int = 0) -> dict:
     """Run the stages of a case study's benchmark that are not done yet; a stage cut off halfway
     resumes where it stopped."""
-    if case.protocol not in PROTOCOLS:
-        raise MarmotError(f"case study {case.name}: its evaluation protocol {case.protocol!r} is not built yet "
-                          f"(built: {', '.join(PROTOCOLS)}); `marmot record` and `marmot train` work for it")
+    check_protocol(case)
     preset = load_preset(preset_name, case)
     stages = {
         "record": lambda: {"datasets": [str(p) for p in record_training(preset, out, case, seed, resume=True)]},

@@ -259,10 +259,12 @@ def test_driving_augmentation_is_thirdeyes():
     assert torch.equal(untouched, images[:, 0]) and torch.equal(same, labels)
 
 
-def test_benchmark_refuses_a_protocol_not_built_yet(tmp_path):
-    code, _, err = marmot("benchmark", "--case-study", "dave2", "--preset", "smoke", "--out", str(tmp_path / "run"))
+@pytest.mark.parametrize("command", [["benchmark", "--preset", "smoke", "--out"], ["record", "--evaluation", "--preset", "smoke", "--out"],
+                                     ["calibrate", "--preset", "smoke", "--run"], ["mutate", "--preset", "smoke", "--run"]])
+def test_evaluation_stages_refuse_a_protocol_not_built_yet(tmp_path, command):
+    code, _, err = marmot(*command, str(tmp_path / "run"), "--case-study", "dave2")
     assert code == 2 and "per_oob_episode" in err and len(err.strip().splitlines()) == 1
-    assert not any((tmp_path / "run").iterdir())  # nothing recorded or trained
+    assert not any((tmp_path / "run").iterdir())  # nothing recorded, trained or calibrated
 
 
 @pytest.mark.slow

@@ -14,6 +14,14 @@ from marmot_hub.errors import MarmotError
 
 ANOMALY_GROUPS = ("external_filter", "external_environmental", "internal")
 PROTOCOLS = ("per_recording",)  # the case-study protocols (SPEC §10) this module computes
+
+
+def check_protocol(case) -> None:
+    """The evaluation stages (calibrate, mutate, evaluation recordings, evaluate) need a protocol
+    built here; a case study whose protocol is not gets one clear line, before anything is written."""
+    if case.protocol not in PROTOCOLS:
+        raise MarmotError(f"case study {case.name}: its evaluation protocol {case.protocol!r} is not built yet "
+                          f"(built: {', '.join(PROTOCOLS)}); `marmot record` and `marmot train` work for it")
 THRESHOLD_MARGIN = 1.1
 AUC_THRESHOLDS = 500
 
