@@ -28,8 +28,8 @@ def bench_sim(case, frames: int = 3000) -> dict:
     poses = [circuit.pose_at(s) for s in np.linspace(0, circuit.length, frames, endpoint=False)]
     renderer.render(poses[0], rng)
     result = {"render_fps": _rate(frames, lambda: [renderer.render(p, rng) for p in poses])}
-    images = [renderer.render(p, rng) for p in poses[::15]]
     if "external_filter" in case.anomaly_kinds:
+        images = [renderer.render(p, rng) for p in poses[::15]]
         result["corruption_fps"] = {
             kind: _rate(len(images), lambda kind=kind: [corrupt(im, kind, 3, rng) for im in images])
             for kind in case.anomaly_kinds["external_filter"]

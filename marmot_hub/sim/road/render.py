@@ -31,7 +31,8 @@ RGB = {
     "trunk": (86, 64, 44), "crown": (46, 92, 42), "snow": (236, 240, 244), "hood": (34, 37, 44),
 }
 TREES_PER_HECTARE = 6.0
-TREE_RANGE = 150.0  # m: trees farther away are lost in the haze
+TREE_RANGE = 150.0
+PARTICLE_LAYERS_PER_SECOND = 30  # rain or snow: a new layer of falling particles this often  # m: trees farther away are lost in the haze
 
 
 @dataclass(frozen=True)
@@ -235,7 +236,7 @@ class RoadRenderer:
         if self.droplets is not None:
             cv2.copyTo(cv2.blur(frame, (13, 13)), self.droplets, frame)
         if self.particles is not None:
-            cv2.add(frame, self.particles[int(time_s * 30) % len(self.particles)], dst=frame)
+            cv2.add(frame, self.particles[int(time_s * PARTICLE_LAYERS_PER_SECOND) % len(self.particles)], dst=frame)
         cv2.ellipse(frame, *self.hood, 0, 180, 360, [daylight * v for v in RGB["hood"]], -1)
         return frame
 
