@@ -19,7 +19,7 @@ import numpy as np
 from tqdm import tqdm
 
 from marmot_hub.case_studies import remember_case_study
-from marmot_hub.datasets import EpisodeAnnotation, EpisodeWriter, completed_episodes
+from marmot_hub.datasets import EpisodeAnnotation, EpisodeWriter, completed_episodes, oob_transitions
 from marmot_hub.errors import MarmotError
 from marmot_hub.frontier.calibration import CalibrationConfig, calibrated_setting
 from marmot_hub.frontier.probes import CalibrationFile
@@ -73,10 +73,15 @@ class EvaluationRecording:
     start_lateral: float = 0.05  # m, uniform +-
     start_heading: float = 0.1  # rad, uniform +-
     threshold: int = 7  # nominal laps of the first circuit that set the thresholds
-    nominal: dict[str, int] = field(default_factory=dict)  # nominal laps per circuit
+    nominal: dict[str, int] = field(default_factory=dict)  # nominal drives per circuit
+    nominal_laps: float | None = None  # laps of each nominal drive (None: `laps`)
     external_filter: CorruptionDrives = field(default_factory=CorruptionDrives)
     external_environmental: EnvironmentalDrives = field(default_factory=EnvironmentalDrives)
     internal_per_config: int = 5  # drives per mutant configuration, its models taking turns
+
+    def drive_laps(self, group: str) -> float:
+        """How far a drive of a group goes."""
+        return self.nominal_laps if group == "nominal" and self.nominal_laps is not None else self.laps
 
 
 @dataclass
@@ -218,7 +223,8 @@ def record_evaluation(preset: DatasetPreset, out: Path, case, seed: int = 0, *, 
     """Drive the run's models through every planned evaluation drive into out/datasets/<group>-<circuit>.
 
     The original model drives the threshold, nominal and external drives, each mutant its internal
-    ones; an episode is misbehaving when it left the road, whatever the drive aimed at."""
+    ones; an episode is misbehaving when it left the road, whatever the drive aimed at. Evaluation
+    recordings hold the front camera only (the one the model drives with)."""
     from marmot_hub.models import load_model
 
     models_dir = Path(out) / "models"
@@ -228,8 +234,7 @@ def record_evaluation(preset: DatasetPreset, out: Path, case, seed: int = 0, *, 
     calibrated = file.read()["anomalies"] if file.path.is_file() else None
     for name, drives in plan_evaluation(cfg, ModelIndex(models_dir), calibrated).items():
         root = Path(out) / "datasets" / name
-        with EpisodeWriter(root, f"marmot/{name}", case, world.state_names, resume=resume, overwrite=overwrite,
-                           side_cameras=case.side_cameras) as writer:
+        with EpisodeWriter(root, f"marmot/{name}", case, world.state_names, resume=resume, overwrite=overwrite) as writer:
             start = completed_episodes(root) if resume else 0
             for i in tqdm(range(start, len(drives)), desc=f"record {name}", unit="episode"):
                 drive = drives[i]
@@ -239,11 +244,13 @@ def record_evaluation(preset: DatasetPreset, out: Path, case, seed: int = 0, *, 
                 ep_seed = episode_seed(seed, name, i)
                 scenario = world.evaluation_scenario(cfg, drive, np.random.default_rng(ep_seed))
                 episode = world.run_episode(scenario, world.model_driver(lambda frame: model.predict(frame[None])[0]), ep_seed)
+                oob_frames, recovery_frames = oob_transitions(episode.frames["oob"])
                 writer.add_episode(episode.frames, EpisodeAnnotation(
                     case.name, drive.group, drive.circuit, episode.num_frames, drive.driver, ep_seed,
                     anomaly=drive.anomaly, severity=drive.severity, target=drive.target,
                     onset_frame=0 if drive.group == "internal" else episode.onset_frame, oob_frame=episode.oob_frame,
-                    direction="ccw", laps_completed=episode.laps_completed, scenario=world.scenario_record(scenario)),
+                    direction="ccw", laps_completed=episode.laps_completed, scenario=world.scenario_record(scenario),
+                    oob_frames=oob_frames, recovery_frames=recovery_frames),
                     case.task)
         paths.append(root)
     return paths

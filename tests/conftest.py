@@ -12,3 +12,12 @@ def smoke(tmp_path_factory):
     code, out, err = marmot("benchmark", "--preset", "smoke", "--out", str(run))
     assert code == 0, err[-3000:]
     return run, out
+
+
+@pytest.fixture(scope="session")
+def dave2_smoke(tmp_path_factory):
+    """(run folder, stdout) of `marmot benchmark --case-study dave2 --preset smoke` from an empty folder."""
+    run = tmp_path_factory.mktemp("benchmark-dave2") / "run"
+    code, out, err = marmot("benchmark", "--case-study", "dave2", "--preset", "smoke", "--out", str(run))
+    assert code == 0, err[-3000:]
+    return run, out

@@ -8,9 +8,10 @@ import pytest
 
 from marmot_hub.case_studies import get_case_study
 from marmot_hub.evaluation import compute_metrics
-from marmot_hub.evaluation.protocol import counted_frames
+from marmot_hub.evaluation.cases import counted_span, oob_episode_spans, recording_cases
 
 LEOROVER = get_case_study("leorover")
+DAVE2 = get_case_study("dave2")
 
 NOMINAL_FIELDS = dict(anomaly=None, severity=None, target=None, driver="leorover-dnn")
 
@@ -168,11 +169,96 @@ def test_exact_areas_beside_the_paper_ones():
 def test_a_cut_off_at_the_onset_counts_the_frames_before_it():
     """The reference scripts count nothing only when the cut-off lies before the onset or frame 0;
     at the onset they count the frames before it (process_verdicts_before_oob)."""
-    at_onset = {"misbehaved": True, "oob_frame": 80, "onset_frame": 0, "num_frames": 85}
-    assert counted_frames(at_onset, 80) == 0 and counted_frames(at_onset, 90) == 0
-    at_onset["onset_frame"] = 20
-    assert counted_frames(at_onset, 60) == 20 and counted_frames(at_onset, 61) == 0 and counted_frames(at_onset, 0) == 80
+    def counted(onset, reaction):
+        episode = {"dataset": "d", "episode_index": 0, "circuit": "c1", "group": "external_filter", "target": None,
+                   "misbehaved": True, "oob_frame": 80, "onset_frame": onset, "num_frames": 85}
+        (case,) = recording_cases(pd.DataFrame([episode]))
+        start, stop = counted_span(case, reaction)
+        return stop - start
+
+    assert counted(0, 80) == 0 and counted(0, 90) == 0
+    assert counted(20, 60) == 20 and counted(20, 61) == 0 and counted(20, 0) == 80
     case = [_episode("threshold-c1", 0, "threshold", [0.2, 1.0, 0.4]), _episode("nominal-c1", 0, "nominal", [0.1, 0.5, 0.3]),
             _episode("ext-c1", 0, "external_filter", [9.0] * 6, oob=4, onset=4)]
     row = _row(compute_metrics(*_tables(case), LEOROVER), "external_filter", True)
     assert (row["tp"], row["fn"]) == (1, 0)  # frames 0..3 count, and 9.0 alarms there
+
+
+def _recording(dataset, index, group, filtered, oob=(), recovery=(), **extra):
+    """A Dave-2 recording: several OOB episodes (first frames) and the frames back in bounds after them."""
+    episode, f = _episode(dataset, index, group, filtered, oob=oob[0] if oob else None, onset=0, **extra)
+    return {**episode, "circuit": "lake", "oob_frames": list(oob), "recovery_frames": list(recovery)}, f
+
+
+def _spiky(n, spikes):
+    f = np.zeros(n)
+    for frame, value in spikes.items():
+        f[frame] = value
+    return list(f)
+
+
+# the nominal drive: 210 frames = threshold frames 0..41 (ceil 20 %) + 10 parts of 16 frames + 8 left out
+DAVE2_CASE = [
+    _recording("nominal-lake", 0, "nominal", _spiky(210, {10: 1.0, 60: 2.0, 205: 5.0})),  # threshold 1.1; part 1 FP
+    # OOB at 150 (window 150: counts, alarm at 140: TP); OOB at 200 (restart 153: window 47, not a case);
+    # OOB at 330 (restart 203: window 127 counts; 9.0 at 201 lies in the restart gap, 335 after it: FN)
+    _recording("external_environmental-lake", 0, "external_environmental", _spiky(400, {140: 2.0, 201: 9.0, 335: 9.0}),
+               oob=(150, 200, 330), recovery=(151, 201, 331), anomaly="fog", severity="100"),
+    # in bounds for exactly 100 frames: not a case (the reference's `index - index_start > 100`)
+    _recording("external_environmental-lake", 1, "external_environmental", _spiky(250, {50: 9.0}),
+               oob=(100,), recovery=(101,), anomaly="rain", severity="100"),
+    # 101 frames: a case, alarm on its last counted frame
+    _recording("external_environmental-lake", 2, "external_environmental", _spiky(150, {100: 3.0}),
+               oob=(101,), recovery=(102,), anomaly="snow", severity="100"),
+    # a mutant that never left the road: one non-misbehaving case of all its frames, with a false alarm
+    _recording("internal-lake", 0, "internal", _spiky(300, {299: 4.0}), anomaly="RCD", severity="0.75"),
+]
+
+
+def test_per_oob_episode_protocol_on_a_hand_made_case():
+    """Every OOB episode is a case of its own (MarMot's ase2022 scripts), recomputed by hand."""
+    metrics = compute_metrics(*_tables(DAVE2_CASE), DAVE2)
+    assert metrics["protocol"] == "per_oob_episode" and metrics["groups"] == ["external_environmental", "internal"]
+    assert metrics["thresholds"]["M"] == pytest.approx(1.1)
+    nominal = _row(metrics, "nominal", False)
+    assert (nominal["episodes"], nominal["fp"], nominal["tn"]) == (10, 1, 9)
+    weather = _row(metrics, "external_environmental", True)
+    assert (weather["episodes"], weather["tp"], weather["fn"]) == (3, 2, 1)
+    assert weather["tpr"] == pytest.approx(2 / 3) and weather["precision"] == pytest.approx(2 / 3)
+    assert weather["f1"] == pytest.approx(2 / 3)
+    mutants = _row(metrics, "internal", False)
+    assert (mutants["episodes"], mutants["fp"], mutants["tn"]) == (1, 1, 0)
+    assert _row(metrics, "internal", True)["episodes"] == 0
+    counts = {(c["group"], c["misbehaved"]): (c["episodes"], c["recordings"]) for c in metrics["episodes"]}
+    assert counts[("threshold", False)] == (1, 1) and counts[("nominal", False)] == (10, 1)
+    assert counts[("external_environmental", True)] == (3, 2)
+    # alarms needed 30 frames early: case [0, 150) counts [0, 120), so the alarm at 140 is too late
+    case = {"start": 0, "end": 150, "floor": 0, "misbehaved": True}
+    assert counted_span(case, 30) == (0, 120) and counted_span(case, 150) == (0, 0) and counted_span(case, 200) == (0, 0)
+    assert counted_span({"start": 203, "end": 330, "floor": 203, "misbehaved": True}, 120) == (203, 210)
+    assert counted_span({"start": 203, "end": 330, "floor": 203, "misbehaved": True}, 128) == (203, 203)
+    assert sorted({r["reaction_frames"] for r in metrics["reaction"]}) == list(range(0, 301, 30))
+
+
+def _reference_spans(oob, window=100):
+    """MarMot's `process_verdicts_before_oob` (ase2022) walked frame by frame over per-frame OOB
+    flags, written again from its text: the [start, stop) of every yielded case."""
+    spans, status, start = [], "recovered", 0
+    for index, out in enumerate(oob):
+        if out and status == "recovered":
+            if index - start > window:
+                spans.append((start, index))
+            status = "oob"
+        elif not out and status == "oob":
+            status, start = "recovered", index + 2
+    return spans
+
+
+def test_oob_episode_spans_match_the_reference_walk():
+    from marmot_hub.datasets import oob_transitions
+
+    rng = np.random.default_rng(3)
+    for _ in range(200):
+        flags = rng.random(int(rng.integers(50, 900))) < rng.choice([0.002, 0.01, 0.05])
+        flags |= np.roll(flags, 1) & (rng.random(len(flags)) < 0.5)  # some OOB episodes last several frames
+        assert oob_episode_spans(*oob_transitions(flags)) == _reference_spans(flags)

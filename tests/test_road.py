@@ -259,12 +259,15 @@ def test_driving_augmentation_is_thirdeyes():
     assert torch.equal(untouched, images[:, 0]) and torch.equal(same, labels)
 
 
-@pytest.mark.parametrize("command", [["benchmark", "--preset", "smoke", "--out"], ["record", "--evaluation", "--preset", "smoke", "--out"],
-                                     ["calibrate", "--preset", "smoke", "--run"], ["mutate", "--preset", "smoke", "--run"]])
-def test_evaluation_stages_refuse_a_protocol_not_built_yet(tmp_path, command):
-    code, _, err = marmot(*command, str(tmp_path / "run"), "--case-study", "dave2")
-    assert code == 2 and "per_oob_episode" in err and len(err.strip().splitlines()) == 1
-    assert not any((tmp_path / "run").iterdir())  # nothing recorded, trained or calibrated
+def test_a_protocol_not_built_is_refused_in_one_line():
+    from dataclasses import replace
+
+    from marmot_hub.errors import MarmotError
+    from marmot_hub.evaluation.protocol import check_protocol
+
+    check_protocol(CASE)  # per_oob_episode is built
+    with pytest.raises(MarmotError, match="per_frame_whatever"):
+        check_protocol(replace(CASE, protocol="per_frame_whatever"))
 
 
 @pytest.mark.slow

@@ -74,6 +74,11 @@ class CaseStudy(draccus.ChoiceRegistry, abc.ABC):
     def anomaly_kinds(self) -> dict[str, tuple[str, ...]]:
         """Anomaly kinds by evaluation group."""
 
+    @property
+    def evaluation_groups(self) -> tuple[str, ...]:
+        """The anomaly groups its evaluation reports: its anomaly kinds' and the mutants'."""
+        return (*self.anomaly_kinds, "internal")
+
     @abc.abstractmethod
     def driving_config(self, **changes):
         """The driving-model family's config (with `dropout`/`mc_dropout` changed for MC Dropout)."""
@@ -118,6 +123,14 @@ class CaseStudy(draccus.ChoiceRegistry, abc.ABC):
             "anomaly": {"dtype": "bool", "shape": (1,), "names": None},
             "oob": {"dtype": "bool", "shape": (1,), "names": None},
         }
+
+    def paper_tables(self) -> list[dict]:
+        """The paper's result tables of this case study (package data `paper_tables.yaml`), for the
+        report to print beside a run's; [] where none is shipped."""
+        import yaml
+
+        path = self._resource(".") / "paper_tables.yaml"
+        return yaml.safe_load(path.read_text()) if path.is_file() else []
 
     def paper_severities(self, kind: str, role: str) -> tuple[int, ...]:
         """The severities the paper drove a corruption at for a set (misbehaving / non_misbehaving);

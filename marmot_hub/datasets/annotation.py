@@ -7,6 +7,8 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass
 
+import numpy as np
+
 
 @dataclass
 class EpisodeAnnotation:
@@ -37,3 +39,11 @@ class EpisodeAnnotation:
     def to_dict(self) -> dict:
         keep = {"seed", "anomaly", "severity", "onset_frame", "oob_frame"}  # SPEC §7 columns: null, not absent
         return {**{k: v for k, v in asdict(self).items() if v is not None or k in keep}, "misbehaved": self.misbehaved}
+
+
+def oob_transitions(oob) -> tuple[list[int], list[int]]:
+    """From per-frame out-of-bounds flags: the first frame of every OOB episode, and the first
+    frame back in bounds after each (ThirdEye's `crashed` column, or the road world's resets)."""
+    flags = np.asarray(oob, bool)
+    changes = np.flatnonzero(np.diff(flags.astype(int), prepend=0))
+    return [int(i) for i in changes if flags[i]], [int(i) for i in changes if not flags[i]]

@@ -46,7 +46,7 @@ def evaluate_run(run: Path, monitors: list[str] = ()) -> dict:
     first on the run's existing episodes and evaluated beside the others."""
     from marmot_hub.evaluation.plots import cost_bars, frontier_curves, nominal_distributions, reaction_curves, roc_pr_curves
     from marmot_hub.frontier.probes import CalibrationFile
-    from marmot_hub.evaluation.protocol import Evaluation, metrics_of
+    from marmot_hub.evaluation.protocol import evaluation_of, metrics_of
     from marmot_hub.evaluation.report import render_report
 
     run = Path(run)
@@ -57,12 +57,12 @@ def evaluate_run(run: Path, monitors: list[str] = ()) -> dict:
     scores = _read_table(run / "scores.parquet", SCORE_COLUMNS)
     cost_file = run / "cost.json"
     cost = json.loads(cost_file.read_text()) if cost_file.is_file() else {}
-    ev = Evaluation(episodes, scores, case.reaction_frames)
+    ev = evaluation_of(episodes, scores, case)
     metrics = _finite(metrics_of(ev, case, cost))
     write_json_atomic(run / "metrics.json", metrics)
     plots_dir = run / "plots"
     plots_dir.mkdir(exist_ok=True)
-    plots = [*reaction_curves(pd.DataFrame(metrics["reaction"]), ev.circuits, plots_dir), nominal_distributions(ev, plots_dir),
+    plots = [*reaction_curves(pd.DataFrame(metrics["reaction"]), ev.circuits, ev.groups, plots_dir), nominal_distributions(ev, plots_dir),
              *roc_pr_curves(ev, plots_dir)]
     if metrics["cost"]:
         plots.append(cost_bars(metrics["cost"], case.fps, plots_dir))

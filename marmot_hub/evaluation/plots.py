@@ -12,7 +12,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
-from marmot_hub.evaluation.protocol import ANOMALY_GROUPS, Evaluation, paper_curves  # noqa: E402
+from marmot_hub.evaluation.protocol import Evaluation, paper_curves  # noqa: E402
 
 GROUP_TITLES = {"external_filter": "external filter anomalies", "external_environmental": "environmental anomalies",
                 "internal": "internal anomalies (mutants)"}
@@ -32,10 +32,10 @@ def _colors(monitors):
     return {m: cmap(i % 20) for i, m in enumerate(monitors)}
 
 
-def reaction_curves(reaction: pd.DataFrame, circuits, out: Path) -> list[Path]:
+def reaction_curves(reaction: pd.DataFrame, circuits, groups, out: Path) -> list[Path]:
     """AUC-PRC against reaction frames, one figure per anomaly group, a panel per circuit (RQ4)."""
     paths, colors = [], _colors(reaction["monitor"].unique())
-    for group in ANOMALY_GROUPS:
+    for group in groups:
         fig, axes = plt.subplots(1, len(circuits), figsize=(5.5 * len(circuits), 4), squeeze=False)
         for ax, circuit in zip(axes[0], circuits):
             rows = reaction[(reaction["group"] == group) & (reaction["circuit"] == circuit)]
@@ -50,17 +50,17 @@ def reaction_curves(reaction: pd.DataFrame, circuits, out: Path) -> list[Path]:
 
 
 def nominal_distributions(ev: Evaluation, out: Path) -> Path:
-    """Filtered scores of the nominal recordings per monitor, with the threshold (paper appendix)."""
+    """Filtered scores of the threshold and nominal cases per monitor, with the threshold (paper appendix)."""
     monitors = ev.monitors
     cols = 4
     rows_n = -(-len(monitors) // cols)
     fig, axes = plt.subplots(rows_n, cols, figsize=(4 * cols, 2.8 * rows_n), squeeze=False)
-    nominal = ev.episodes[ev.episodes["group"].isin(["nominal", "threshold"])]
+    nominal = ev.cases[ev.cases["group"].isin(["nominal", "threshold"])]
     for ax, monitor in zip(axes.flat, monitors):
         for group, color in (("threshold", "tab:gray"), ("nominal", "tab:blue")):
             rows = nominal[nominal["group"] == group]
             if len(rows):
-                values = np.concatenate([ev.filtered_scores(monitor, e) for _, e in rows.iterrows()])
+                values = np.concatenate([ev.case_scores(monitor, c) for _, c in rows.iterrows()])
                 ax.hist(values, bins=40, alpha=0.6, color=color, label=f"{group} frames")
         if ev.thresholds[monitor] is not None:
             ax.axvline(ev.thresholds[monitor], color="tab:red", ls="--", label="threshold")
@@ -73,13 +73,13 @@ def nominal_distributions(ev: Evaluation, out: Path) -> Path:
 
 
 def roc_pr_curves(ev: Evaluation, out: Path) -> list[Path]:
-    """ROC and PR curves of each anomaly group's misbehaving recordings against the nominal ones."""
+    """ROC and PR curves of each anomaly group's misbehaving cases against the nominal ones."""
     paths, colors = [], _colors(ev.monitors)
     for circuit in ev.circuits:
-        fig, axes = plt.subplots(2, len(ANOMALY_GROUPS), figsize=(5 * len(ANOMALY_GROUPS), 8), squeeze=False)
-        for j, group in enumerate(ANOMALY_GROUPS):
-            mis, nominal = ev.select(circuit, group, True), ev.select(circuit, "nominal")
+        fig, axes = plt.subplots(2, len(ev.groups), figsize=(5 * len(ev.groups), 8), squeeze=False)
+        for j, group in enumerate(ev.groups):
             for monitor in ev.monitors:
+                mis, nominal = ev.select(circuit, group, True, monitor), ev.select(circuit, "nominal", monitor=monitor)
                 roc, prc = paper_curves(ev.maxima(monitor, mis), ev.maxima(monitor, nominal))
                 for ax, pts in ((axes[0][j], roc), (axes[1][j], prc)):
                     if pts:
@@ -90,7 +90,7 @@ def roc_pr_curves(ev: Evaluation, out: Path) -> list[Path]:
                 ax.set(xlim=(-0.02, 1.02), ylim=(-0.02, 1.02))
                 ax.grid(alpha=0.3)
         axes[0][-1].legend(fontsize=7, loc="center left", bbox_to_anchor=(1.0, 0.5))
-        fig.suptitle(f"{circuit}: misbehaving recordings against nominal ones")
+        fig.suptitle(f"{circuit}: misbehaving cases against nominal ones")
         paths.append(_save(fig, out / f"roc_pr_{circuit}.png"))
     return paths
 

@@ -1,8 +1,9 @@
-"""The paper's evaluation protocol, LeoRover "per recording" (paper §4.6, SPEC §8 and §10).
+"""The paper's evaluation protocols (paper §4.6, SPEC §8 and §10): LeoRover "per recording" and
+Dave-2 "per OOB episode", which differ only in the cases they cut from the recordings (`cases.py`).
 
 Everything is computed from RUN/episodes.parquet and RUN/scores.parquet alone: thresholds from
-the threshold recordings, alarms per recording, FPR/TPR/precision/F1, AUCs by the paper's
-500-threshold method, reaction curves (RQ4) and the misbehaving/non-misbehaving frontier (RQ5).
+the threshold cases, alarms per case, FPR/TPR/precision/F1, AUCs by the paper's 500-threshold
+method, reaction curves (RQ4) and the misbehaving/non-misbehaving frontier (RQ5).
 """
 
 from __future__ import annotations
@@ -11,9 +12,9 @@ import numpy as np
 import pandas as pd
 
 from marmot_hub.errors import MarmotError
+from marmot_hub.evaluation.cases import PROTOCOLS, counted_span, protocol_cases
 
 ANOMALY_GROUPS = ("external_filter", "external_environmental", "internal")
-PROTOCOLS = ("per_recording",)  # the case-study protocols (SPEC §10) this module computes
 
 
 def check_protocol(case) -> None:
@@ -22,27 +23,16 @@ def check_protocol(case) -> None:
     if case.protocol not in PROTOCOLS:
         raise MarmotError(f"case study {case.name}: its evaluation protocol {case.protocol!r} is not built yet "
                           f"(built: {', '.join(PROTOCOLS)}); `marmot record` and `marmot train` work for it")
+
+
 THRESHOLD_MARGIN = 1.1
 AUC_THRESHOLDS = 500
 
 
-def counted_frames(episode: dict, reaction_frames: int = 0) -> int:
-    """How many leading frames of a recording count. A misbehaving one counts up to (not including)
-    its first OOB frame minus `reaction_frames`; if that cut-off falls before the anomaly onset
-    (or before frame 0) nothing counts (a miss). A cut-off at the onset counts the frames before
-    it, as the reference scripts do (jonayerdi/marmot `process_verdicts_before_oob`: nothing only
-    when `index < 0 or index < detection_begin`, else `verdicts[:index]`). Any other recording
-    counts all its frames."""
-    if not episode["misbehaved"]:
-        return int(episode["num_frames"])
-    cut = int(episode["oob_frame"]) - reaction_frames
-    onset = 0 if pd.isna(episode["onset_frame"]) else int(episode["onset_frame"])
-    return cut if cut >= max(onset, 0) else 0
-
-
-def recording_maximum(filtered: np.ndarray, counted: int) -> float:
-    """Largest filtered score over the counted frames; NaN when none counts."""
-    return float(filtered[:counted].max()) if counted > 0 else float("nan")
+def span_maximum(filtered: np.ndarray, span: tuple[int, int]) -> float:
+    """Largest filtered score over a span of frames; NaN when it is empty."""
+    start, stop = span
+    return float(filtered[start:stop].max()) if stop > start else float("nan")
 
 
 def _ratio(num, den):
@@ -100,45 +90,57 @@ def exact_auc(positives: list[float], negatives: list[float]) -> tuple[float | N
 
 
 class Evaluation:
-    """Alarms and metrics of every monitor of a scored run."""
+    """Alarms and metrics of every monitor of a scored run, over the cases its protocol cuts."""
 
     def __init__(self, episodes: pd.DataFrame, scores: pd.DataFrame, reaction_frames: tuple[int, ...],
-                 margin: float = THRESHOLD_MARGIN):
-        """reaction_frames: the RQ4 steps (the case study's reaction window in frames)."""
+                 margin: float = THRESHOLD_MARGIN, protocol: str = "per_recording",
+                 groups: tuple[str, ...] = ANOMALY_GROUPS):
+        """reaction_frames: the RQ4 steps (the case study's reaction window in frames); groups: the
+        anomaly groups of the case study."""
         self.episodes, self.margin, self.reaction_frames = episodes.reset_index(drop=True), margin, reaction_frames
+        self.protocol, self.groups = protocol, groups
+        self.cases = protocol_cases(self.episodes, protocol)
         self.filtered = {}  # (monitor, dataset, episode_index) -> filtered scores in frame order
         for (monitor, dataset, index), rows in scores.sort_values("frame_index").groupby(["monitor", "dataset", "episode_index"]):
             self.filtered[monitor, dataset, int(index)] = rows["score_filtered"].to_numpy(np.float64)
         self.monitors = list(dict.fromkeys(scores["monitor"]))
-        self.circuits = sorted(set(self.episodes.loc[self.episodes["group"] != "threshold", "circuit"]))
+        self.circuits = sorted(set(self.cases.loc[self.cases["group"] != "threshold", "circuit"]))
         self.thresholds = {m: self.threshold(m) for m in self.monitors}
 
-    def filtered_scores(self, monitor: str, episode) -> np.ndarray:
-        """One recording's filtered scores in frame order."""
-        key = (monitor, episode["dataset"], int(episode["episode_index"]))
+    def filtered_scores(self, monitor: str, case) -> np.ndarray:
+        """A recording's filtered scores in frame order (of the recording a case is cut from)."""
+        key = (monitor, case["dataset"], int(case["episode_index"]))
         if key not in self.filtered:
             raise MarmotError(f"scores.parquet: no scores of monitor {monitor} for episode {key[1]}/{key[2]}")
         return self.filtered[key]
 
+    def case_scores(self, monitor: str, case) -> np.ndarray:
+        """The filtered scores of all of a case's frames."""
+        return self.filtered_scores(monitor, case)[int(case["start"]):int(case["end"])]
+
     def threshold(self, monitor: str) -> float | None:
-        """margin x the largest filtered score over every frame of the threshold recordings."""
-        rows = self.episodes[self.episodes["group"] == "threshold"]
+        """margin x the largest filtered score over every frame of the threshold cases."""
+        rows = self.cases[self.cases["group"] == "threshold"]
         if rows.empty:
             return None
-        return float(self.margin * max(self.filtered_scores(monitor, e).max() for _, e in rows.iterrows()))
+        return float(self.margin * max(self.case_scores(monitor, c).max() for _, c in rows.iterrows()))
 
-    def select(self, circuit: str, group: str, misbehaved: bool | None = None) -> pd.DataFrame:
-        e = self.episodes
-        mask = (e["circuit"] == circuit) & (e["group"] == group)
+    def select(self, circuit: str, group: str, misbehaved: bool | None = None, monitor: str | None = None) -> pd.DataFrame:
+        """The cases of a circuit and group (and outcome); with `monitor`, those it scored (a monitor
+        with no models for a mutant driver left that driver's drives out)."""
+        c = self.cases
+        mask = (c["circuit"] == circuit) & (c["group"] == group)
         if misbehaved is not None:
-            mask &= e["misbehaved"] == misbehaved
-        return e[mask]
+            mask &= c["misbehaved"] == misbehaved
+        if monitor is not None:
+            mask &= np.array([(monitor, d, int(i)) in self.filtered for d, i in zip(c["dataset"], c["episode_index"])], bool)
+        return c[mask]
 
     def maxima(self, monitor: str, rows: pd.DataFrame, reaction_frames: int = 0) -> list[float]:
-        return [recording_maximum(self.filtered_scores(monitor, e), counted_frames(e, reaction_frames)) for _, e in rows.iterrows()]
+        return [span_maximum(self.filtered_scores(monitor, c), counted_span(c, reaction_frames)) for _, c in rows.iterrows()]
 
     def alarms(self, monitor: str, rows: pd.DataFrame) -> int:
-        """Recordings with an alarm (filtered score > threshold) in a counted frame."""
+        """Cases with an alarm (filtered score > threshold) in a counted frame."""
         t = self.thresholds[monitor]
         return 0 if t is None else int(sum(m > t for m in self.maxima(monitor, rows)))
 
@@ -146,14 +148,14 @@ class Evaluation:
         rows = []
         for monitor in self.monitors:
             for circuit in self.circuits:
-                nominal = self.select(circuit, "nominal")
+                nominal = self.select(circuit, "nominal", monitor=monitor)
                 fp = self.alarms(monitor, nominal)
                 tn = len(nominal) - fp
                 base = {"monitor": monitor, "circuit": circuit}
                 rows.append(_row(base, "nominal", False, len(nominal), fp=fp, tn=tn))
                 negatives = self.maxima(monitor, nominal)
-                for group in ANOMALY_GROUPS:
-                    mis, non = self.select(circuit, group, True), self.select(circuit, group, False)
+                for group in self.groups:
+                    mis, non = self.select(circuit, group, True, monitor), self.select(circuit, group, False, monitor)
                     tp, positives = self.alarms(monitor, mis), self.maxima(monitor, mis)
                     rows.append(_row(base, group, True, len(mis), tp=tp, fn=len(mis) - tp, fp=fp, tn=tn,
                                      auc=paper_auc(positives, negatives), exact=exact_auc(positives, negatives)))
@@ -163,13 +165,13 @@ class Evaluation:
         return rows
 
     def reaction(self) -> list[dict]:
-        """AUC-PRC of misbehaving recordings against the nominal ones, alarms needed r frames early."""
+        """AUC-PRC of misbehaving cases against the nominal ones, alarms needed r frames early."""
         rows = []
         for monitor in self.monitors:
             for circuit in self.circuits:
-                negatives = self.maxima(monitor, self.select(circuit, "nominal"))
-                for group in ANOMALY_GROUPS:
-                    mis = self.select(circuit, group, True)
+                negatives = self.maxima(monitor, self.select(circuit, "nominal", monitor=monitor))
+                for group in self.groups:
+                    mis = self.select(circuit, group, True, monitor)
                     for r in self.reaction_frames:
                         rows.append({"monitor": monitor, "circuit": circuit, "group": group, "reaction_frames": r,
                                      "auc_prc": paper_auc(self.maxima(monitor, mis, r), negatives)[1]})
@@ -189,23 +191,31 @@ def _row(base: dict, group: str, misbehaved: bool, episodes: int, *, tp=None, fn
             "auc_roc_rank": exact[0], "average_precision": exact[1]}
 
 
-def episode_counts(episodes: pd.DataFrame) -> list[dict]:
-    """Recordings per (circuit, group, aim, outcome): what each cell of the tables rests on."""
-    e = episodes.assign(target=episodes["target"].fillna("-"))
-    counts = e.groupby(["circuit", "group", "target", "misbehaved"]).size().reset_index(name="episodes")
+def episode_counts(ev: Evaluation) -> list[dict]:
+    """Cases per (circuit, group, aim, outcome) and the recordings they come from: what each cell
+    of the tables rests on (per recording, the two are equal)."""
+    c = ev.cases.assign(target=ev.cases["target"].fillna("-"),
+                        recording=ev.cases["dataset"] + "/" + ev.cases["episode_index"].astype(str))
+    counts = c.groupby(["circuit", "group", "target", "misbehaved"]).agg(
+        episodes=("start", "size"), recordings=("recording", "nunique")).reset_index()
     return [{k: (v.item() if hasattr(v, "item") else v) for k, v in row.items()} for row in counts.to_dict("records")]
+
+
+def evaluation_of(episodes: pd.DataFrame, scores: pd.DataFrame, case, margin: float = THRESHOLD_MARGIN) -> Evaluation:
+    """The evaluation of a case study's run under its protocol, over its anomaly groups."""
+    return Evaluation(episodes, scores, case.reaction_frames, margin, case.protocol, case.evaluation_groups)
 
 
 def compute_metrics(episodes: pd.DataFrame, scores: pd.DataFrame, case, cost: dict | None = None,
                     margin: float = THRESHOLD_MARGIN) -> dict:
     """metrics.json (SPEC §8) of a case study's run from the two result tables (and the measured cost)."""
-    return metrics_of(Evaluation(episodes, scores, case.reaction_frames, margin), case, cost)
+    return metrics_of(evaluation_of(episodes, scores, case, margin), case, cost)
 
 
 def metrics_of(ev: Evaluation, case, cost: dict | None = None) -> dict:
     """metrics.json of an evaluation already built (the report's plots use the same one)."""
-    episodes, margin, cost = ev.episodes, ev.margin, cost or {}
-    return {"protocol": case.protocol, "case_study": case.name, "threshold_margin": margin, "thresholds": ev.thresholds,
-            "results": ev.results(), "reaction": ev.reaction(),
+    cost = cost or {}
+    return {"protocol": ev.protocol, "case_study": case.name, "threshold_margin": ev.margin, "thresholds": ev.thresholds,
+            "groups": list(ev.groups), "results": ev.results(), "reaction": ev.reaction(),
             "cost": [{"monitor": m, **cost[m]} for m in ev.monitors if m in cost],
-            "episodes": episode_counts(episodes)}
+            "episodes": episode_counts(ev)}

@@ -1,5 +1,6 @@
-"""RUN/report.md: the paper's tables for one run (Tables 3-8 of the paper's LeoRover case), with
-the best value of each column in bold as the paper marks it, episode counts and the plots."""
+"""RUN/report.md: the paper's tables for one run (Tables 3-8 of the paper's LeoRover case, or its
+two Dave-2 tables with the paper's numbers beside ours), with the best value of each column in
+bold as the paper marks it, case counts and the plots."""
 
 from __future__ import annotations
 
@@ -8,8 +9,15 @@ from pathlib import Path
 import pandas as pd
 
 from marmot_hub.evaluation.plots import GROUP_TITLES
-from marmot_hub.evaluation.protocol import ANOMALY_GROUPS
 
+CASES = {  # what one case (a row of the confusion counts) is under each protocol
+    "per_recording": "A case is one recording: a misbehaving one counts its frames up to its first OOB frame.",
+    "per_oob_episode": "A case is one OOB episode, counted from the car's restart (2 frames after it is back on the "
+                       "road) to the OOB frame, when the car was in bounds for more than 100 frames before it; an "
+                       "anomaly recording that never left the road is one non-misbehaving case. The nominal drive's "
+                       "first 20 % of frames set the thresholds and the other 80 % are 10 nominal cases.",
+}
+FIELD_SHORT = {"fpr": "FPR", "tpr": "TPR", "precision": "Prec.", "f1": "F1", "auc_roc": "AUC-ROC", "auc_prc": "AUC-PRC"}
 GROUP_SHORT = {"external_filter": "Ext. filter", "external_environmental": "Ext. environmental", "internal": "Internal"}
 
 
@@ -43,63 +51,82 @@ def _count(counts: pd.DataFrame, circuit, group, misbehaved) -> int:
     return int(c["episodes"].sum())
 
 
+def _unscored(results: pd.DataFrame, counts: pd.DataFrame, circuits, groups) -> list[str]:
+    """`monitor on circuit / group` wherever the group has cases but the monitor scored none of them."""
+    found = []
+    for c in circuits:
+        for g in groups:
+            total = _count(counts, c, g, True) + _count(counts, c, g, False)
+            rows = results[(results["circuit"] == c) & (results["group"] == g)]
+            scored = rows.groupby("monitor", sort=False)["episodes"].sum()
+            missing = [m for m, n in scored.items() if total and n == 0]
+            if missing:
+                found.append(f"{', '.join(missing)} on {c} / {GROUP_SHORT[g]}")
+    return found
+
+
 def render_report(metrics: dict, plots: list[Path], run: Path, case, calibration: dict | None = None) -> str:
     results, counts = pd.DataFrame(metrics["results"]), pd.DataFrame(metrics["episodes"])
     reaction = pd.DataFrame(metrics["reaction"])
-    monitors = list(metrics["thresholds"])
+    monitors, groups = list(metrics["thresholds"]), metrics["groups"]
     circuits = sorted(results["circuit"].unique())
     out = [f"# MarMot benchmark report: `{Path(run).name}`", "",
            f"Case study `{case.name}`: {case.title}. Protocol `{metrics['protocol']}` (SPEC §10): one threshold per monitor, "
-           f"{metrics['threshold_margin']} x the largest AR-filtered score of the threshold recordings; "
-           "an alarm when a filtered score exceeds it. Best values in bold. `–`: undefined (no recording in the cell).", ""]
+           f"{metrics['threshold_margin']} x the largest AR-filtered score of the threshold cases; "
+           "an alarm when a filtered score exceeds it. Best values in bold. `–`: undefined (no case in the cell).", ""]
 
-    out += ["## Recordings", "", "Every episode is filed by what happened in the closed loop: *misbehaving* when it "
-            "left the road. *Aimed at* is the set its configuration was meant for (the paper's severities).", ""]
-    rows = [[r["circuit"], r["group"], r["target"], "misbehaving" if r["misbehaved"] else "non-misbehaving", str(r["episodes"])]
-            for r in metrics["episodes"]]
-    out += [_table(["circuit", "group", "aimed at", "outcome", "episodes"], rows), ""]
+    out += ["## Cases", "", CASES[metrics["protocol"]] + " Every case is filed by what happened in the closed loop: "
+            "*misbehaving* when the car left the road. *Aimed at* is the set its configuration was meant for.", ""]
+    rows = [[r["circuit"], r["group"], r["target"], "misbehaving" if r["misbehaved"] else "non-misbehaving", str(r["episodes"]),
+             str(r["recordings"])] for r in metrics["episodes"]]
+    out += [_table(["circuit", "group", "aimed at", "outcome", "cases", "recordings"], rows), ""]
     empty = [f"{c} / {GROUP_SHORT[g]} / {'misbehaving' if m else 'non-misbehaving'}"
-             for c in circuits for g in ANOMALY_GROUPS for m in (True, False) if _count(counts, c, g, m) == 0]
+             for c in circuits for g in groups for m in (True, False) if _count(counts, c, g, m) == 0]
     if empty:
         out += ["**Empty cells** (no drive of this run produced the outcome; nothing was forced): " + "; ".join(empty) + ".", ""]
+    unscored = _unscored(results, counts, circuits, groups)
+    if unscored:
+        out += ["**Not scored** (the run holds no models for the monitor to watch those drivers with, e.g. a mutant "
+                "trained with one seed has no ensemble and one without an MC-dropout twin no MC Dropout; the "
+                "paper preset trains them): " + "; ".join(unscored) + ".", ""]
 
     out += ["## Thresholds", "", _table(["monitor", "threshold"], [[m, _fmt(metrics["thresholds"][m], 5)] for m in monitors]), ""]
 
     for circuit in circuits:
-        n = {g: _count(counts, circuit, g, True) for g in ANOMALY_GROUPS}
+        n = {g: _count(counts, circuit, g, True) for g in groups}
         out += [f"## Effectiveness (RQ1, RQ2): {circuit}", "",
-                f"Nominal FPR over {_count(counts, circuit, 'nominal', False)} nominal recordings; TPR, precision and F1 "
-                "over the misbehaving recordings of each group (" + ", ".join(f"{GROUP_SHORT[g]} {n[g]}" for g in ANOMALY_GROUPS) + ").", ""]
+                f"Nominal FPR over {_count(counts, circuit, 'nominal', False)} nominal cases; TPR, precision and F1 "
+                "over the misbehaving cases of each group (" + ", ".join(f"{GROUP_SHORT[g]} {n[g]}" for g in groups) + ").", ""]
         header, rows, best = ["monitor", "Nominal FPR"], [], {1: "min"}
-        for g in ANOMALY_GROUPS:
+        for g in groups:
             header += [f"{GROUP_SHORT[g]} TPR", "Prec.", "F1"]
-        for k in range(2, 2 + 3 * len(ANOMALY_GROUPS)):
+        for k in range(2, 2 + 3 * len(groups)):
             best[k] = "max"
         for m in monitors:
             row = [m, _lookup(results, m, circuit, "nominal", False).get("fpr")]
-            for g in ANOMALY_GROUPS:
+            for g in groups:
                 r = _lookup(results, m, circuit, g, True)
                 row += [r.get("tpr"), r.get("precision"), r.get("f1")]
             rows.append(row)
         out += [_table(header, rows, best), ""]
 
-        out += [f"## AUC (paper method): {circuit}", "", "Misbehaving recordings of each group against the circuit's nominal ones.", ""]
-        header, rows = ["monitor"] + [f"{GROUP_SHORT[g]} {k}" for g in ANOMALY_GROUPS for k in ("AUC-ROC", "AUC-PRC")], []
+        out += [f"## AUC (paper method): {circuit}", "", "Misbehaving cases of each group against the circuit's nominal ones.", ""]
+        header, rows = ["monitor"] + [f"{GROUP_SHORT[g]} {k}" for g in groups for k in ("AUC-ROC", "AUC-PRC")], []
         for m in monitors:
-            rows.append([m] + [_lookup(results, m, circuit, g, True).get(k) for g in ANOMALY_GROUPS for k in ("auc_roc", "auc_prc")])
+            rows.append([m] + [_lookup(results, m, circuit, g, True).get(k) for g in groups for k in ("auc_roc", "auc_prc")])
         out += [_table(header, rows, {k: "max" for k in range(1, len(header))}), ""]
-        out += ["Exact areas beside the paper's (rank-based ROC-AUC, average precision): with few recordings the "
-                "paper's 500-threshold method is coarse (one positive always gives AUC-PRC 0; the lowest recording is "
+        out += ["Exact areas beside the paper's (rank-based ROC-AUC, average precision): with few cases the "
+                "paper's 500-threshold method is coarse (one positive always gives AUC-PRC 0; the lowest case is "
                 "never above a threshold).", ""]
-        header = ["monitor"] + [f"{GROUP_SHORT[g]} {k}" for g in ANOMALY_GROUPS for k in ("ROC-AUC", "AP")]
-        rows = [[m] + [_lookup(results, m, circuit, g, True).get(k) for g in ANOMALY_GROUPS for k in ("auc_roc_rank", "average_precision")]
+        header = ["monitor"] + [f"{GROUP_SHORT[g]} {k}" for g in groups for k in ("ROC-AUC", "AP")]
+        rows = [[m] + [_lookup(results, m, circuit, g, True).get(k) for g in groups for k in ("auc_roc_rank", "average_precision")]
                 for m in monitors]
         out += [_table(header, rows, {k: "max" for k in range(1, len(header))}), ""]
 
     for circuit in circuits:
         out += [f"## Reaction (RQ4): {circuit}", "", "AUC-PRC when the alarm must come the given number of frames before the "
-                f"first OOB frame ({case.fps} frames = 1 s).", ""]
-        for g in ANOMALY_GROUPS:
+                f"OOB frame that ends the case ({case.fps} frames = 1 s).", ""]
+        for g in groups:
             header = ["monitor"] + [str(r) for r in case.reaction_frames]
             rows = []
             for m in monitors:
@@ -110,15 +137,15 @@ def render_report(metrics: dict, plots: list[Path], run: Path, case, calibration
 
     for circuit in circuits:
         out += [f"## Misbehaving vs non-misbehaving (RQ5): {circuit}", "", "FPR: alarms on the group's non-misbehaving "
-                "recordings; AUCs separate its misbehaving recordings (positives) from its non-misbehaving ones.", ""]
+                "cases; AUCs separate its misbehaving cases (positives) from its non-misbehaving ones.", ""]
         header, rows, best = ["monitor"], [], {}
-        for g in ANOMALY_GROUPS:
+        for g in groups:
             header += [f"{GROUP_SHORT[g]} FPR ({_count(counts, circuit, g, False)})", "AUC-ROC", "AUC-PRC"]
-        for i in range(len(ANOMALY_GROUPS)):
+        for i in range(len(groups)):
             best.update({1 + 3 * i: "min", 2 + 3 * i: "max", 3 + 3 * i: "max"})
         for m in monitors:
             row = [m]
-            for g in ANOMALY_GROUPS:
+            for g in groups:
                 r = _lookup(results, m, circuit, g, False)
                 row += [r.get("fpr"), r.get("auc_roc"), r.get("auc_prc")]
             rows.append(row)
@@ -126,14 +153,32 @@ def render_report(metrics: dict, plots: list[Path], run: Path, case, calibration
 
     if metrics["cost"]:
         out += ["## Cost (RQ3)", "", "Online, one frame at a time on this machine's CPU, the source inference included. "
-                f"The budget is one frame period, {1000 / case.fps:g} ms at {case.fps} FPS; on the LeoRover the paper "
+                f"The budget is one frame period, {1000 / case.fps:.1f} ms at {case.fps} FPS; on the LeoRover the paper "
                 "measured ~90 ms for an MR monitor.", ""]
         rows = [[c["monitor"], _fmt(c["ms_per_frame"], 3), _fmt(c["cpu_percent"], 0), _fmt(c["rss_mb"], 0)] for c in metrics["cost"]]
         out += [_table(["monitor", "ms per frame", "CPU %", "RSS MB"], rows), ""]
 
-    out += _frontier_section(calibration) if calibration else []
+    out += _paper_section(results, case, circuits)
+    out += _frontier_section(calibration) if calibration and (calibration["anomalies"] or calibration["mutants"]) else []
     out += ["## Plots", ""] + [f"![{p.stem}](plots/{p.name})" for p in plots] + [""]
     return "\n".join(out)
+
+
+def _paper_section(results: pd.DataFrame, case, circuits: list[str]) -> list[str]:
+    """The paper's tables of the case study, each cell `ours (paper)`, on each circuit."""
+    out = []
+    for table in case.paper_tables():
+        columns = [c.split("/") for c in table["columns"]]
+        header = ["monitor"] + [f"{GROUP_SHORT.get(g, 'Nominal')} {FIELD_SHORT[field]}" for g, field in columns]
+        for circuit in circuits:
+            rows = []
+            for monitor, paper in table["rows"].items():
+                ours = [_lookup(results, monitor, circuit, g, g != "nominal").get(field) for g, field in columns]
+                rows.append([monitor] + [f"{_fmt(o)} ({_fmt(p)})" for o, p in zip(ours, paper)])
+            out += [f"## The paper's table beside ours: {table['title']} ({circuit})", "",
+                    "Each cell: this run (the paper). The paper drove ThirdEye's Udacity simulator with its models; "
+                    "this run drives the road world with its own.", "", _table(header, rows), ""]
+    return out
 
 
 def _frontier_section(calibration: dict) -> list[str]:

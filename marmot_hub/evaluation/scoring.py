@@ -19,11 +19,12 @@ from tqdm import tqdm
 from marmot_hub.datasets import iter_episodes, read_episodes
 from marmot_hub.errors import MarmotError
 from marmot_hub.files import write_json_atomic, write_parquet_atomic
-from marmot_hub.monitors import MONITOR_NAMES, RELATIONS, MetamorphicSuite, MonitorContext, ar_filter, build_monitor, checked_scores, get_mr
+from marmot_hub.monitors import (MONITOR_NAMES, RELATIONS, MetamorphicSuite, MonitorContext, MonitorUnavailable, ar_filter,
+                                 build_monitor, checked_scores, get_mr)
 from marmot_hub.monitors.cost import online_cost
 
 EPISODE_COLUMNS = ["dataset", "episode_index", "circuit", "group", "anomaly", "severity", "onset_frame", "oob_frame",
-                   "misbehaved", "num_frames", "driver", "target", "seed"]
+                   "misbehaved", "num_frames", "driver", "target", "seed", "oob_frames", "recovery_frames"]
 PARTS = ".scores"
 COST_FRAMES = 30
 
@@ -45,8 +46,11 @@ def episodes_table(run: Path) -> pd.DataFrame:
             missing = [k for k in ("group", "circuit", "oob_frame", "num_frames", "seed") if k not in a]
             if missing:
                 raise MarmotError(f"{root}: episode {a['episode_index']}: annotation lacks {', '.join(missing)}")
+            first = [] if a["oob_frame"] is None else [a["oob_frame"]]
             rows.append({"dataset": root.name, "misbehaved": a["oob_frame"] is not None,
-                         **{k: a.get(k) for k in EPISODE_COLUMNS if k not in ("dataset", "misbehaved")}})
+                         **{k: a.get(k) for k in EPISODE_COLUMNS if k not in ("dataset", "misbehaved")},
+                         # every OOB episode's first frame and the first frame back in bounds after it
+                         "oob_frames": a.get("oob_frames") or first, "recovery_frames": a.get("recovery_frames") or []})
     table = pd.DataFrame(rows, columns=EPISODE_COLUMNS)
     table["severity"] = table["severity"].map(lambda v: None if v is None else str(v))
     for column in ("onset_frame", "oob_frame"):
@@ -57,12 +61,20 @@ def episodes_table(run: Path) -> pd.DataFrame:
 class DriverMonitors:
     """The monitors watching one driving model, built once; every registered MR among them goes
     through one batched MetamorphicMonitor (each relation keeps its own random stream, so its scores are the ones
-    the single-MR monitor gives)."""
+    the single-MR monitor gives). A monitor that has no models for a mutant driver is left out of its drives."""
 
-    def __init__(self, specs: list[str], context: MonitorContext):
+    def __init__(self, specs: list[str], context: MonitorContext, original: bool, unscored: dict[str, list[str]]):
+        """unscored: monitor -> the drivers it could not watch, filled in here."""
         mrs = [s for s in specs if s in RELATIONS]
         self.suite = MetamorphicSuite(context.load(context.driver), [get_mr(n) for n in mrs]) if mrs else None
-        self.others = [build_monitor(s, context) for s in specs if s not in RELATIONS]
+        self.others = []
+        for spec in (s for s in specs if s not in RELATIONS):
+            try:
+                self.others.append(build_monitor(spec, context))
+            except MonitorUnavailable:
+                if original:
+                    raise
+                unscored.setdefault(spec, []).append(context.driver)
 
     def score(self, frames: np.ndarray, actions: np.ndarray, seed: int, episode: str) -> dict[str, np.ndarray]:
         """Raw scores of one episode by monitor name, checked (NaN or a wrong length is an error)."""
@@ -77,7 +89,7 @@ class DriverMonitors:
         return {name: checked_scores(name, s, len(frames), episode) for name, s in out.items()}
 
 
-def score_dataset(root: Path, specs: list[str], models: Path, cache: dict) -> pd.DataFrame:
+def score_dataset(root: Path, specs: list[str], models: Path, cache: dict, unscored: dict) -> pd.DataFrame:
     """Scores (SPEC §7) of every episode of one dataset by the given monitors."""
     parts = []
     for annotation, frames in tqdm(iter_episodes(root), total=len(read_episodes(root)), desc=f"score {root.name}",
@@ -85,7 +97,7 @@ def score_dataset(root: Path, specs: list[str], models: Path, cache: dict) -> pd
         driver = annotation.get("driver")  # None: the run's original driving model
         if driver not in cache:
             cache.clear()  # one driver's monitors in memory at a time (datasets are grouped by driver)
-            cache[driver] = DriverMonitors(specs, MonitorContext(models, driver))
+            cache[driver] = DriverMonitors(specs, MonitorContext(models, driver), driver is None, unscored)
         episode = f"{root.name}/{annotation['episode_index']}"
         for name, raw in cache[driver].score(frames["image"], frames["action"], annotation["seed"], episode).items():
             parts.append(pd.DataFrame({"monitor": name, "dataset": root.name, "episode_index": annotation["episode_index"],
@@ -113,13 +125,16 @@ def score_run(run: Path, specs: list[str] = list(MONITOR_NAMES)) -> pd.DataFrame
             build_monitor(spec, MonitorContext(run / "models"))
     parts_dir = run / PARTS / "-".join(sorted(s.replace(":", "_").replace("/", "_") for s in specs))
     parts_dir.mkdir(parents=True, exist_ok=True)
-    cache, scored = {}, []
+    cache, scored, unscored = {}, [], {}
     roots = evaluation_datasets(run)
     for root in tqdm(roots, desc="score", unit="dataset"):
         part = parts_dir / f"{root.name}.parquet"
         if not part.is_file():
-            write_parquet_atomic(score_dataset(root, specs, run / "models", cache), part)
+            write_parquet_atomic(score_dataset(root, specs, run / "models", cache, unscored), part)
         scored.append(pd.read_parquet(part))
+    for monitor, drivers in unscored.items():
+        tqdm.write(f"{monitor}: not scored on the drives of {len(drivers)} mutant(s) without its models "
+                   f"({', '.join(drivers[:3])}{', ...' if len(drivers) > 3 else ''})")
     new = pd.concat(scored, ignore_index=True)
     cache.clear()
     nominal = episodes.loc[episodes["group"].isin(["threshold", "nominal"]), "dataset"]

@@ -23,7 +23,7 @@ from pathlib import Path, PureWindowsPath
 import numpy as np
 from tqdm import tqdm
 
-from marmot_hub.datasets import EpisodeAnnotation
+from marmot_hub.datasets import EpisodeAnnotation, oob_transitions
 from marmot_hub.errors import MarmotError
 from marmot_hub.importers.frames import read_frame, write_dataset
 
@@ -82,9 +82,7 @@ def _episode(src: Path, log: Path, rows: list[dict], case) -> tuple[dict, Episod
         name = PureWindowsPath(r["center"]).name if "\\" in r["center"] else Path(r["center"]).name
         images.append(read_frame(src / "IMG" / name, f"{log}:{r['line']}", case.image_shape))
     crashed = np.array([r["crashed"] for r in rows], bool)
-    changes = np.flatnonzero(np.diff(crashed.astype(int), prepend=0))
-    oob = [int(i) for i in changes if crashed[i]]
-    recovery = [int(i) for i in changes if not crashed[i]]
+    oob, recovery = oob_transitions(crashed)
     sim = rows[0]["sim_name"]
     kind = recording_kind(src.name) or recording_kind(sim)
     if kind is None:

@@ -2,7 +2,7 @@
 
 from marmot_hub.errors import MarmotError
 from marmot_hub.models import AUTOENCODERS
-from marmot_hub.monitors.base import BUILT_IN, Monitor, MonitorContext, build_monitor, checked_scores, register
+from marmot_hub.monitors.base import BUILT_IN, Monitor, MonitorContext, MonitorUnavailable, build_monitor, checked_scores, register
 from marmot_hub.monitors.ensemble import Ensemble
 from marmot_hub.monitors.filtering import ar_filter, false_alarm_threshold, gamma_threshold, paper_threshold
 from marmot_hub.monitors.live import LiveMonitor
@@ -28,13 +28,15 @@ def _selforacle(kind):
 
 def _ensemble(ctx):
     members = ctx.names("mutant" if ctx.group != ctx.driver else "ensemble_member")
+    if len(members) < 2:
+        raise MonitorUnavailable(f"Ensemble: {len(members)} model(s) of {ctx.group} in {ctx.index.file}; an ensemble needs 2")
     return Ensemble([ctx.load(n) for n in members])
 
 
 def _mc_dropout(ctx):
     names = ctx.names("mcdropout")
     if not names:
-        raise MarmotError(f"MCDropout: no MC-dropout model for {ctx.group} in {ctx.index.file}")
+        raise MonitorUnavailable(f"MCDropout: no MC-dropout model for {ctx.group} in {ctx.index.file}")
     return MCDropout(ctx.load(names[0]))
 
 
@@ -47,6 +49,6 @@ register("MCDropout")(_mc_dropout)
 MONITOR_NAMES = tuple(BUILT_IN)  # the built-in monitors, in registration order
 
 __all__ = ["BUILT_IN", "MONITOR_NAMES", "RELATIONS", "Ensemble", "LiveMonitor", "MCDropout", "MetamorphicMonitor", "MetamorphicSuite",
-           "MetamorphicRelation", "Monitor", "MonitorContext", "SelfOracle", "ar_filter", "build_monitor",
+           "MetamorphicRelation", "Monitor", "MonitorContext", "MonitorUnavailable", "SelfOracle", "ar_filter", "build_monitor",
            "checked_scores", "false_alarm_threshold", "gamma_threshold", "get_mr", "paper_threshold", "register",
            "register_mr"]

@@ -85,6 +85,12 @@ class MonitorContext:
         return self.index.names(role, self.group, **fields)
 
 
+class MonitorUnavailable(MarmotError):
+    """A monitor that cannot watch this driver: the run holds no models for it (an ensemble of a
+    mutant trained with one seed, MC Dropout of a mutant without its MC-dropout twin). Its scores
+    are left out for that driver's drives, and the report says so."""
+
+
 BUILT_IN: dict[str, callable] = {}
 
 

@@ -21,8 +21,9 @@ from marmot_hub.sim.road.world import RoadWorld
 # Udacity's Track 1 is one lake track, driven both ways for training and evaluated on itself
 TRACKS = {"lake": RoadTrackSpec(seed=3)}
 # the centre camera: horizon near row 53 of 160 and the bonnet in the bottom rows, as ThirdEye's
-# crop (rows 60..-25) expects
-CAMERA = dict(hfov_deg=80.0, mount_height=1.6, mount_forward=1.0, pitch_deg=8.0, noise_std=2.0, flicker=0.0)
+# crop (rows 60..-25) expects; a clean render like Unity's, without sensor noise (noisy frames also
+# cost lerobot's level-6 PNG writer 28 ms a frame instead of 5)
+CAMERA = dict(hfov_deg=80.0, mount_height=1.6, mount_forward=1.0, pitch_deg=8.0, noise_std=0.0, flicker=0.0)
 
 
 @CaseStudy.register_subclass("dave2")

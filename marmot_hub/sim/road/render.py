@@ -268,8 +268,10 @@ class RoadRenderer:
             cv2.circle(frame, top[i], radius[i], crown[i], -1, cv2.LINE_AA)
 
     def render(self, pose, rng: np.random.Generator, time_s: float = 0.0) -> np.ndarray:
-        """Camera frame: clean render plus sensor noise."""
+        """Camera frame: clean render plus sensor noise (where the camera has any)."""
         frame = self.clean(pose, time_s)
+        if not self.camera.noise_std:
+            return frame
         k, dy, dx = rng.integers(0, 8), rng.integers(0, 16), rng.integers(0, 16)
         crop = (k, slice(dy, dy + self.camera.height), slice(dx, dx + self.camera.width))
         return cv2.subtract(cv2.add(frame, self._noise[0][crop]), self._noise[1][crop])

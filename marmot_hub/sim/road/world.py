@@ -77,11 +77,23 @@ class RoadWorld:
     def parse_anomaly(text: str) -> Weather:
         return parse_weather(text)
 
+    environmental = parse_anomaly  # the road world's anomalies in the world are its weather
+
     def training_scenario(self, cfg, circuit: str, rng: np.random.Generator, index: int) -> RoadScenario:
         """An expert lap of a training recording: direction alternating, from a perturbed start."""
         return RoadScenario(circuit, reverse=index % 2 == 1, laps=cfg.laps, start=float(rng.uniform()),
                             start_lateral=float(rng.uniform(-cfg.start_lateral, cfg.start_lateral)),
                             start_heading=float(rng.uniform(-cfg.start_heading, cfg.start_heading)))
+
+    def evaluation_scenario(self, cfg, drive, rng: np.random.Generator) -> RoadScenario:
+        """An evaluation drive from the start line (where the Udacity simulator starts a run), with
+        a small seeded jitter; weather drives have it from the first frame."""
+        weather = None
+        if drive.group == "external_environmental":
+            weather = self.environmental(f"{drive.anomaly}:{drive.severity}" if drive.severity else drive.anomaly)
+        return RoadScenario(drive.circuit, laps=cfg.drive_laps(drive.group),
+                            start_lateral=float(rng.uniform(-cfg.start_lateral, cfg.start_lateral)),
+                            start_heading=float(rng.uniform(-cfg.start_heading, cfg.start_heading)), weather=weather)
 
     @staticmethod
     def scenario_record(scenario: RoadScenario) -> dict:

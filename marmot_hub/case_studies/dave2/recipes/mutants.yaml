@@ -4,6 +4,9 @@
 # TCL change_label (regression form: Gaussian label noise, std(y) x 12.5 % / 25 %), LCH
 # change_loss_function. The paper drives each for one lap as an internal anomaly and files the drive by
 # what happened, so all 18 are listed as aimed at the misbehaving set. Each gets ThirdEye's recipe.
+# The paper preset trains 10 seeds and an MC-dropout twin of each, as MarMot's reference did for the
+# Ensemble and MC Dropout monitors of a mutant's drive (ase2022_verdicts_dataset_multi.py); smoke and
+# quick train one seed and no twin, so those two monitors are not scored on the mutants' drives there.
 smoke:
   models_per_config: 1
   misbehaving:
@@ -55,7 +58,7 @@ quick:
   augment_fraction: 0.6
   fit: {epochs: 5, patience: 2, lr: 0.0001, batch_size: 128}
 paper:
-  models_per_config: 1
+  models_per_config: 10
   misbehaving:
     - {operator: RAW, parameter: l1}
     - {operator: RAW, parameter: l1_l2}
@@ -76,6 +79,6 @@ paper:
     - {operator: TCL, parameter: 0.25}
     - {operator: LCH, parameter: mae}
   non_misbehaving: []
-  mcdropout: false
+  mcdropout: true
   augment_fraction: 0.6
   fit: {epochs: 50, patience: 10, plateau_patience: 4, lr: 0.0001, batch_size: 128}

@@ -1,0 +1,110 @@
+"""`marmot benchmark --case-study dave2 --preset smoke` end to end: the per-OOB-episode protocol on
+closed-loop recordings of the road world, weather and ThirdEye's mutants, and the paper's tables."""
+
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from marmot_hub.case_studies import get_case_study
+from marmot_hub.datasets import iter_episodes, read_episodes
+from marmot_hub.evaluation import compute_metrics
+from marmot_hub.evaluation.cases import protocol_cases
+from marmot_hub.monitors import MONITOR_NAMES
+from test_cli import marmot
+
+DAVE2 = get_case_study("dave2")
+pytestmark = pytest.mark.slow
+NOT_ON_MUTANTS = {"Ensemble", "MCDropout"}  # smoke trains one seed and no MC-dropout twin per mutant
+
+
+def test_every_output_is_there_and_well_formed(dave2_smoke):
+    run, out = dave2_smoke
+    assert all(f"{stage:>12}:" in out for stage in ("record", "train", "calibrate", "mutate", "evalrecord", "score", "evaluate"))
+    episodes = pd.read_parquet(run / "episodes.parquet")
+    assert set(episodes["group"]) == {"nominal", "external_environmental", "internal"}
+    assert set(episodes.loc[episodes["group"] == "internal", "anomaly"]) == {"RAW", "ACH", "RCD", "TCL", "LCH"}
+    assert (episodes["group"] == "internal").sum() == 18
+    assert all(list(f) == sorted(f) and (len(f) > 0) == m for f, m in zip(episodes["oob_frames"], episodes["misbehaved"]))
+    for root in sorted((run / "datasets").iterdir()):
+        info = json.loads((root / "meta" / "info.json").read_text())
+        assert info["fps"] == 30 and info["features"]["observation.images.front"]["shape"] == [160, 320, 3]
+        side = "observation.images.left" in info["features"]
+        assert side == root.name.startswith("training-")  # the evaluation drives hold the camera the model drives with
+    scores = pd.read_parquet(run / "scores.parquet")
+    assert set(scores["monitor"]) == set(MONITOR_NAMES) and np.isfinite(scores["score_filtered"]).all()
+    mutant_drives = set(episodes.loc[episodes["group"] == "internal", "dataset"])
+    for monitor, rows in scores.groupby("monitor"):
+        on_mutants = rows["dataset"].isin(mutant_drives).any()
+        assert on_mutants == (monitor not in NOT_ON_MUTANTS), monitor
+    metrics = json.loads((run / "metrics.json").read_text())
+    assert metrics["protocol"] == "per_oob_episode" and metrics["groups"] == ["external_environmental", "internal"]
+    assert len(metrics["results"]) == len(MONITOR_NAMES) * (1 + 2 * 2)
+    assert sorted({r["reaction_frames"] for r in metrics["reaction"]}) == list(range(0, 301, 30))
+    nominal = [r for r in metrics["results"] if r["group"] == "nominal"]
+    assert all(r["episodes"] == 10 and r["fpr"] is not None for r in nominal)
+    report = (run / "report.md").read_text()
+    assert "## The paper's table beside ours: Dave-2 evaluation results" in report
+    assert "## The paper's table beside ours: Dave-2 evaluation AUC results" in report
+    assert "| MR5 |" in report and "(0.54)" in report  # the paper's external TPR of MR5 beside ours
+    assert "**Not scored**" in report and "Ensemble, MCDropout on lake / Internal" in report
+    for name in ("reaction_external_environmental.png", "reaction_internal.png", "nominal_scores.png", "roc_pr_lake.png"):
+        assert (run / "plots" / name).is_file() and f"plots/{name}" in report
+
+
+def test_metrics_are_recomputed_from_the_two_tables_alone(dave2_smoke):
+    run, _ = dave2_smoke
+    recomputed = compute_metrics(pd.read_parquet(run / "episodes.parquet"), pd.read_parquet(run / "scores.parquet"),
+                                 DAVE2, json.loads((run / "cost.json").read_text()))
+    assert json.loads(json.dumps(recomputed).replace("NaN", "null")) == json.loads((run / "metrics.json").read_text())
+
+
+def test_every_oob_episode_replays_from_the_recorded_steering(dave2_smoke):
+    """The OOB episodes come from the closed loop: the recorded steering, driven again through the
+    road world with the episode's seed, leaves the road at the same frames along the same path."""
+    run, _ = dave2_smoke
+    world, replayed = DAVE2.world, 0
+    for root in sorted((run / "datasets").iterdir()):
+        if root.name.startswith("training-"):
+            continue
+        for annotation, frames in iter_episodes(root):
+            if not annotation["oob_frames"] and replayed:
+                continue
+            actions = iter(frames["action"])
+            episode = world.run_episode(world.scenario_from_record(annotation["scenario"]),
+                                        world.model_driver(lambda frame: next(actions)), annotation["seed"])
+            assert list(episode.oob_frames) == annotation["oob_frames"], (root.name, annotation["episode_index"])
+            assert np.array_equal(episode.frames["state"], frames["state"])
+            replayed += 1
+    assert replayed >= 2
+
+
+def test_cases_are_cut_as_the_protocol_says(dave2_smoke):
+    """Each counted OOB episode starts at 0 or 2 frames after a recovery and lasts more than 100 frames."""
+    run, _ = dave2_smoke
+    episodes = pd.read_parquet(run / "episodes.parquet")
+    cases = protocol_cases(episodes, "per_oob_episode")
+    by_recording = episodes.set_index(["dataset", "episode_index"])
+    for _, c in cases[cases["misbehaved"] & ~cases["group"].isin(["threshold", "nominal"])].iterrows():
+        e = by_recording.loc[(c["dataset"], c["episode_index"])]
+        assert c["end"] in list(e["oob_frames"]) and c["end"] - c["start"] > 100
+        assert c["start"] == 0 or c["start"] - 2 in list(e["recovery_frames"])
+    nominal = cases[cases["group"].isin(["threshold", "nominal"])]
+    (n,) = episodes.loc[episodes["group"] == "nominal", "num_frames"]
+    assert nominal.iloc[0]["end"] == int(np.ceil(0.2 * n)) and len(nominal) == 11
+    assert len(set((nominal["end"] - nominal["start"]).iloc[1:])) == 1  # 10 equal parts
+
+
+def test_a_rerun_skips_every_finished_stage(dave2_smoke):
+    run, _ = dave2_smoke
+    code, out, err = marmot("benchmark", "--case-study", "dave2", "--preset", "smoke", "--out", str(run))
+    assert code == 0, err
+    assert all(f"{stage:>12}: cached" in out for stage in ("record", "train", "calibrate", "mutate", "evalrecord", "score", "evaluate"))
+
+
+def test_annotations_record_every_oob_episode(dave2_smoke):
+    run, _ = dave2_smoke
+    for root in sorted((run / "datasets").glob("internal-*")):
+        for a in read_episodes(root):
+            assert a["driver"].startswith("mutant-") and len(a["recovery_frames"]) >= len(a["oob_frames"]) - 1
