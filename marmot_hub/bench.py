@@ -157,3 +157,35 @@ def bench_monitors(case, frames: int = 200, rounds: int = 5) -> dict:
     result["peak_rss_mb"] = round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1)
     result["torch_threads"] = torch.get_num_threads()
     return result
+
+
+def bench_serve(case, frames: int = 600, monitor: str = "MR5") -> dict:
+    """Latency per frame through `marmot serve` (JPEG decode, the driving model, one MR monitor, the
+    reply), measured by the simulator stand-in from telemetry sent to reply received, on an untrained
+    model of the case study driving its first evaluation track; against the 30 FPS frame period."""
+    import json
+
+    import torch
+
+    from marmot_hub.models import build_model
+    from marmot_hub.udacity.client import drive_through_server, simulator_url
+    from marmot_hub.udacity.server import ServeConfig, start_server
+
+    world = case.world
+    with tempfile.TemporaryDirectory() as tmp:
+        models = Path(tmp) / "models"
+        torch.manual_seed(0)
+        build_model(case.driving_config()).save_pretrained(models / case.driving_model)
+        (models / "index.json").write_text(json.dumps([{"name": case.driving_model, "role": "driving", "belongs_to": None}]))
+        process, port = start_server(["--case-study", case.name, "--model", str(models / case.driving_model),
+                                      "--monitor", monitor], Path(tmp) / "serve.log")
+        try:
+            drive = drive_through_server(simulator_url(port), world, world.scenario(case.evaluation_tracks[0], laps=5.0), 0,
+                                         max_frames=frames)
+        finally:
+            process.terminate()
+            process.wait(timeout=60)
+    ms = drive.round_trip_ms[10:]  # the first frames warm torch up
+    return {"frames": len(ms), "monitor": monitor, "round_trip_ms_median": round(float(np.median(ms)), 2),
+            "round_trip_ms_p99": round(float(np.percentile(ms, 99)), 2), "round_trip_ms_max": round(float(ms.max()), 2),
+            "frame_period_ms": round(1000 / case.fps, 2), "server_torch_threads": ServeConfig.torch_threads}

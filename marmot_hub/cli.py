@@ -225,12 +225,29 @@ def cmd_benchmark(args):
     run_benchmark(args.preset, args.out, _run_case_study(args, args.out), args.seed)
 
 
+def cmd_serve(args):
+    from marmot_hub.case_studies import get_case_study
+    from marmot_hub.udacity.server import ServeConfig, serve
+    from marmot_hub.udacity.session import RecordingLabel
+
+    case = get_case_study(args.case_study or "dave2")
+    if not case.drives_udacity_simulator:
+        raise MarmotError(f"case study {case.name} does not drive the Udacity simulator (dave2 does)")
+    if args.max_laps < 1:
+        raise MarmotError(f"--max-laps: expected a positive number of laps, got {args.max_laps}")
+    anomaly, _, severity = (args.anomaly or "").partition(":")
+    label = RecordingLabel(args.group, args.track, anomaly or None, severity or None)
+    serve(case, ServeConfig(args.model, args.monitor, args.threshold_from, args.record, args.resume, label,
+                            args.host, args.port, args.max_laps))
+
+
 def cmd_bench(args):
     from marmot_hub import bench
     from marmot_hub.case_studies import DEFAULT, get_case_study
 
-    run = {"sim": bench.bench_sim, "train": bench.bench_train, "monitors": bench.bench_monitors}[args.what]
-    result = run(get_case_study(args.case_study or DEFAULT))
+    run = {"sim": bench.bench_sim, "train": bench.bench_train, "monitors": bench.bench_monitors,
+           "serve": bench.bench_serve}[args.what]
+    result = run(get_case_study(args.case_study or ("dave2" if args.what == "serve" else DEFAULT)))
     print(json.dumps(result, indent=None if args.json else 2))
 
 
@@ -335,9 +352,27 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.set_defaults(func=cmd_benchmark)
 
+    p = sub.add_parser("serve", help="drive the Udacity simulator: a Socket.IO server on its port, monitors online, laps recorded")
+    case_study_option(p)
+    p.add_argument("--model", required=True, type=Path, help="driving model folder (RUN/models/NAME)")
+    p.add_argument("--monitor", action="append", default=[], metavar="NAME",
+                   help="monitor scored online (repeatable; a name or module:factory); the first fills the reply's uncertainty")
+    p.add_argument("--threshold-from", type=Path, metavar="RUN", help="a finished run whose metrics.json holds the alarm thresholds")
+    p.add_argument("--record", type=Path, metavar="OUT", help="record the drive into a LeRobot dataset, one episode per lap")
+    p.add_argument("--resume", action="store_true", help="append the laps to the existing dataset OUT")
+    p.add_argument("--group", default="nominal", choices=["nominal", "external_environmental", "internal"],
+                   help="what the recorded laps are, for `marmot evaluate` (default nominal)")
+    p.add_argument("--anomaly", metavar="KIND[:SEVERITY]", help="the simulator's weather (e.g. rain:50) or a mutant's operator")
+    p.add_argument("--track", default="track1", help="the simulator's track, recorded as the circuit (default track1)")
+    p.add_argument("--host", default="0.0.0.0")
+    p.add_argument("--port", type=int, default=4567)
+    p.add_argument("--max-laps", type=int, default=1, help="laps the simulator drives (ThirdEye's MAX_LAPS); then the server stops")
+    p.set_defaults(func=cmd_serve)
+
     p = sub.add_parser("bench", help="micro-benchmarks, printed as JSON")
     case_study_option(p)
-    p.add_argument("what", choices=["sim", "train", "monitors"])
+    p.add_argument("what", choices=["sim", "train", "monitors", "serve"],
+                   help="serve: per-frame latency through `marmot serve` (the dave2 case study unless given)")
     p.add_argument("--json", action="store_true", help="one compact JSON object")
     p.set_defaults(func=cmd_bench)
     return parser

@@ -42,6 +42,7 @@ class CaseStudy(draccus.ChoiceRegistry, abc.ABC):
     reaction_step_s: float = 1.0
     task: str = ""  # the LeRobot task string of every recorded frame
     side_cameras: bool = False  # training recordings hold left and right cameras too (Udacity's)
+    drives_udacity_simulator: bool = False  # `marmot serve` drives the Udacity simulator with its models
 
     @property
     def name(self) -> str:

@@ -14,15 +14,26 @@ from marmot_hub.errors import MarmotError
 IMPORT_TASK = "Follow the lane (imported recording)."
 
 
-def read_frame(path: Path, where: str, shape: tuple[int, ...]) -> np.ndarray:
-    """An image file as uint8 RGB of the case study's camera shape (resized with area averaging
-    if the recording camera's differs)."""
-    image = cv2.imread(str(path), cv2.IMREAD_COLOR)
+def decode_frame(data: bytes, shape: tuple[int, ...]) -> np.ndarray | None:
+    """Encoded image bytes (JPEG, PNG) as uint8 RGB of the case study's camera shape (resized with
+    area averaging if the recording camera's differs); None where they do not decode."""
+    image = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR) if data else None
     if image is None:
-        raise MarmotError(f"{where}: image {path} is missing or does not decode")
+        return None
     if image.shape[:2] != tuple(shape[:2]):
         image = cv2.resize(image, (shape[1], shape[0]), interpolation=cv2.INTER_AREA)
     return cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
+
+
+def read_frame(path: Path, where: str, shape: tuple[int, ...]) -> np.ndarray:
+    """An image file as a frame (decode_frame), or a clear error naming where it was referenced."""
+    try:
+        frame = decode_frame(Path(path).read_bytes(), shape)
+    except OSError:
+        frame = None
+    if frame is None:
+        raise MarmotError(f"{where}: image {path} is missing or does not decode")
+    return frame
 
 
 def write_dataset(root: Path, case, state_names: list[str], episodes) -> Path:

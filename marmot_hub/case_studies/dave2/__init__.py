@@ -41,6 +41,7 @@ class Dave2CaseStudy(CaseStudy):
     anomaly_onset_s: float = 0.0  # weather holds for the whole run
     task: str = "Drive the car along the middle of the road."
     side_cameras: bool = True  # training data from the centre, left and right cameras, as Udacity records it
+    drives_udacity_simulator: bool = True
 
     @property
     def world(self) -> RoadWorld:

@@ -129,42 +129,91 @@ class RoadWorld:
         return run_episode(scenario, driver, seed, self, side_cameras)
 
 
+class RoadDrive:
+    """One drive of the road world a frame at a time, as the simulator runs it between two telemetry
+    messages: `observe` renders the next frame (False once the laps are done or time is up), `act`
+    applies the driver's command and moves the car, or puts it back on the road after an OBE."""
+
+    def __init__(self, scenario: RoadScenario, seed: int, world: RoadWorld, side_cameras: bool = False):
+        self.scenario, self.world = scenario, world
+        self.track, self.renderers = world.renderers(scenario, side_cameras)
+        self.rng = np.random.default_rng(seed)
+        self.pose = self.track.pose_at(scenario.start * self.track.length, scenario.start_lateral, scenario.start_heading)
+        self.speed, self.s, self.progress, self.distance, self.t = 0.0, self.track.locate(self.pose[:2])[0], 0.0, 0.0, 0
+        self.cameras = ["image", "image_left", "image_right"][: len(self.renderers)]
+        self.out = {k: [] for k in (*self.cameras, "state", "action", "anomaly", "oob")}
+        self.oob_frames: list[int] = []
+
+    def observe(self) -> bool:
+        """Render the next frame of every camera; False when the drive is over."""
+        track = self.track
+        if self.t >= int(self.scenario.max_seconds * self.scenario.laps / self.world.dt):
+            return False
+        s, self.cte = track.locate(self.pose[:2])
+        self.progress += (s - self.s + track.length / 2) % track.length - track.length / 2
+        self.s = s
+        if self.progress >= self.scenario.laps * track.length:
+            return False
+        for name, renderer in zip(self.cameras, self.renderers):
+            self.out[name].append(renderer.render(self.pose, self.rng, self.t * self.world.dt))
+        self.heading_error = (self.pose[2] - track.frame_at(s)[1] + np.pi) % (2 * np.pi) - np.pi
+        return True
+
+    @property
+    def image(self) -> np.ndarray:
+        return self.out["image"][-1]
+
+    @property
+    def oob(self) -> bool:
+        """The simulator's OBE: the car's distance from the lane centre passes the limit."""
+        return abs(self.cte) > self.track.boundary
+
+    @property
+    def speed_kmh(self) -> float:
+        return self.speed * KMH
+
+    @property
+    def lap(self) -> int:
+        """The lap being driven, counted from 1."""
+        return int(max(self.progress, 0.0) // self.track.length) + 1
+
+    @property
+    def waypoint(self) -> int:
+        return int(self.s // self.world.waypoint_spacing)
+
+    def act(self, label: np.ndarray, steering: float, throttle: float) -> None:
+        """Record the frame with the driver's label, then apply the executed steering and throttle."""
+        pose, out, track = self.pose, self.out, self.track
+        out["state"].append([pose[0], pose[1], pose[2], self.progress / track.length, self.cte, self.heading_error,
+                             self.speed_kmh, steering, throttle])
+        out["action"].append(label)
+        out["anomaly"].append(self.scenario.weather is not None)
+        out["oob"].append(self.oob)
+        if self.oob:  # the Udacity simulator's reset: back on the centre line at the next waypoint
+            self.oob_frames.append(self.t)
+            self.pose = track.pose_at((self.waypoint + 1) * self.world.waypoint_spacing % track.length)
+        else:
+            before = self.pose
+            self.pose, self.speed = self.world.car.step(pose, self.speed, steering, throttle, self.world.dt, self.rng)
+            self.distance += float(np.hypot(*(self.pose[:2] - before[:2])))
+        self.t += 1
+
+    def episode(self) -> Episode:
+        out = self.out
+        frames = {name: np.stack(out[name]) for name in self.cameras}
+        frames |= {"state": np.asarray(out["state"], np.float32), "action": np.asarray(out["action"], np.float32),
+                   "anomaly": np.asarray(out["anomaly"], bool), "oob": np.asarray(out["oob"], bool)}
+        first = self.oob_frames[0] if self.oob_frames else None
+        onset = 0 if self.scenario.weather is not None else None
+        return Episode(frames, first, onset, int(max(self.progress, 0.0) // self.track.length), tuple(self.oob_frames))
+
+
 def run_episode(scenario: RoadScenario, driver, seed: int, world: RoadWorld, side_cameras: bool = False) -> Episode:
     """Drive until the laps are done or time runs out; each OBE puts the car back on the road."""
-    track, renderers = world.renderers(scenario, side_cameras)
-    car, dt = world.car, world.dt
-    rng = np.random.default_rng(seed)
-    driver.reset(track, rng, world)
-    pose = track.pose_at(scenario.start * track.length, scenario.start_lateral, scenario.start_heading)
-    speed, s_prev, progress = 0.0, track.locate(pose[:2])[0], 0.0
-    cameras = ["image", "image_left", "image_right"][: len(renderers)]
-    out = {k: [] for k in (*cameras, "state", "action", "anomaly", "oob")}
-    oob_frames = []
-    for t in range(int(scenario.max_seconds * scenario.laps / dt)):
-        s, cte = track.locate(pose[:2])
-        progress += (s - s_prev + track.length / 2) % track.length - track.length / 2
-        s_prev = s
-        if progress >= scenario.laps * track.length:
-            break
-        for name, renderer in zip(cameras, renderers):
-            out[name].append(renderer.render(pose, rng, t * dt))
-        oob = abs(cte) > track.boundary
-        label, executed = driver.act(out["image"][-1], pose)
+    drive = RoadDrive(scenario, seed, world, side_cameras)
+    driver.reset(drive.track, drive.rng, world)
+    while drive.observe():
+        label, executed = driver.act(drive.image, drive.pose)
         steering = float(executed[0])
-        throttle = car.throttle(steering, speed * KMH)
-        heading_error = (pose[2] - track.frame_at(s)[1] + np.pi) % (2 * np.pi) - np.pi
-        out["state"].append([pose[0], pose[1], pose[2], progress / track.length, cte, heading_error, speed * KMH, steering, throttle])
-        out["action"].append(label)
-        out["anomaly"].append(scenario.weather is not None)
-        out["oob"].append(oob)
-        if oob:  # the Udacity simulator's reset: back on the centre line at the next waypoint
-            oob_frames.append(t)
-            pose = track.pose_at((np.floor(s / world.waypoint_spacing) + 1) * world.waypoint_spacing % track.length)
-        else:
-            pose, speed = car.step(pose, speed, steering, throttle, dt, rng)
-    frames = {name: np.stack(out[name]) for name in cameras}
-    frames |= {"state": np.asarray(out["state"], np.float32), "action": np.asarray(out["action"], np.float32),
-               "anomaly": np.asarray(out["anomaly"], bool), "oob": np.asarray(out["oob"], bool)}
-    first = oob_frames[0] if oob_frames else None
-    onset = 0 if scenario.weather is not None else None
-    return Episode(frames, first, onset, int(max(progress, 0.0) // track.length), tuple(oob_frames))
+        drive.act(label, steering, world.car.throttle(steering, drive.speed_kmh))
+    return drive.episode()
