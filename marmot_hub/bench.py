@@ -8,6 +8,7 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+from tqdm import tqdm
 
 
 def _rate(count: int, fn) -> float:
@@ -54,6 +55,33 @@ def bench_sim(case, frames: int = 3000) -> dict:
                 writer.add_episode(world.run_episode(scenario, world.expert(), 0).frames, annotation, "bench")
         result["record_fps"] = _rate(episode.num_frames, record)
     result["frames_per_episode"] = episode.num_frames
+    return result
+
+
+def bench_record(case, episodes: int = 60, window: int = 10, laps: float = 0.25) -> dict:
+    """Seconds per episode written into one dataset, the first `window` episodes against the last
+    (`record_episode_growth` = last / first; flat cost is 1): with one EpisodeWriter, and reopened
+    with resume before every episode (an interrupted recording resumed). The same drive of `laps`
+    laps is written every time, so only the writer's cost is timed."""
+    from marmot_hub.datasets import EpisodeAnnotation, EpisodeWriter
+
+    world, track = case.world, case.evaluation_tracks[0]
+    episode = world.run_episode(world.scenario(track, laps=laps), world.expert(), 0)
+    annotation = EpisodeAnnotation(case.name, "bench", track, episode.num_frames, "expert", 0)
+    result = {"episodes": episodes, "frames_per_episode": episode.num_frames}
+    with tempfile.TemporaryDirectory() as tmp:
+        for mode in ("one_writer", "resumed"):
+            root, seconds = Path(tmp) / mode, []
+            writer = EpisodeWriter(root, f"marmot/{mode}", case, world.state_names)
+            for i in tqdm(range(episodes), desc=f"bench record ({mode})", unit="episode", leave=False):
+                start = time.perf_counter()
+                if mode == "resumed" and i:
+                    writer = EpisodeWriter(root, f"marmot/{mode}", case, world.state_names, resume=True)
+                writer.add_episode(episode.frames, annotation, "bench")
+                seconds.append(time.perf_counter() - start)
+            first, last = np.mean(seconds[:window]), np.mean(seconds[-window:])
+            result[mode] = {"first_s_per_episode": round(float(first), 3), "last_s_per_episode": round(float(last), 3),
+                            "record_episode_growth": round(float(last / first), 3)}
     return result
 
 

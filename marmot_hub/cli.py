@@ -245,7 +245,7 @@ def cmd_bench(args):
     from marmot_hub import bench
     from marmot_hub.case_studies import DEFAULT, get_case_study
 
-    run = {"sim": bench.bench_sim, "train": bench.bench_train, "monitors": bench.bench_monitors,
+    run = {"sim": bench.bench_sim, "record": bench.bench_record, "train": bench.bench_train, "monitors": bench.bench_monitors,
            "serve": bench.bench_serve}[args.what]
     result = run(get_case_study(args.case_study or ("dave2" if args.what == "serve" else DEFAULT)))
     print(json.dumps(result, indent=None if args.json else 2))
@@ -371,7 +371,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("bench", help="micro-benchmarks, printed as JSON")
     case_study_option(p)
-    p.add_argument("what", choices=["sim", "train", "monitors", "serve"],
+    p.add_argument("what", choices=["sim", "record", "train", "monitors", "serve"],
                    help="serve: per-frame latency through `marmot serve` (the dave2 case study unless given)")
     p.add_argument("--json", action="store_true", help="one compact JSON object")
     p.set_defaults(func=cmd_bench)

@@ -89,6 +89,29 @@ def test_resume_appends(tmp_path):
     assert_matches(load_dataset(root), [make_frames(1), make_frames(2)])
 
 
+def test_folders_committed_before_commits_listed_their_files_still_load_and_resume(tmp_path):
+    """A dataset written before checkpoints listed their parquet files: its files are read instead."""
+    root = tmp_path / "ds"
+    write(root, [1, 2])
+    doc = json.loads((root / ANNOTATIONS).read_text())
+    assert doc["checkpoint"]["files"] == sorted(f.relative_to(root).as_posix() for f in root.rglob("*.parquet")
+                                                if f.parent.parent.name in ("data", "episodes"))
+    del doc["checkpoint"]["files"]
+    (root / ANNOTATIONS).write_text(json.dumps(doc))
+    assert_matches(load_dataset(root), [make_frames(1), make_frames(2)])
+    write(root, [3], resume=True)
+    assert_matches(load_dataset(root), [make_frames(1), make_frames(2), make_frames(3)])
+
+
+def test_a_missing_committed_file_is_named(tmp_path):
+    root = tmp_path / "ds"
+    write(root, [1, 2])
+    lost = sorted((root / "data").rglob("*.parquet"))[0]
+    lost.unlink()
+    with pytest.raises(ValueError, match=f"{lost.name}: missing, but"):
+        EpisodeWriter(root, "marmot/test", LEOROVER, STATE, resume=True)
+
+
 def run_python(code, returncode=0, **env):
     """Run code in a fresh interpreter that can import these tests."""
     path = [os.path.dirname(__file__), *sys.path]

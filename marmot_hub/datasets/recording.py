@@ -71,15 +71,26 @@ def load_dataset(path: Path):
     path = Path(path)
     doc = _read_doc(path)
     committed = len(doc["episodes"])
-    if _meta_state(path)["info"]["total_episodes"] != committed or _stray_files(path, committed):
+    if _meta_state(path)["info"]["total_episodes"] != committed or _stray_files(path, doc):
         raise ValueError(f"{path}: holds an unfinished episode (writer crashed?); "
                          "reopen it with EpisodeWriter(..., resume=True) to repair it")
     return _lerobot()(doc["repo_id"], root=path, video_backend="pyav")
 
 
-def _stray_files(root: Path, committed: int) -> list[Path]:
-    """Parquet files holding none of the first `committed` episodes: what a dead append left behind."""
-    data_path, keep, stray = _meta_state(root)["info"]["data_path"], set(), []
+def _parquet_files(root: Path) -> list[str]:
+    """The parquet files lerobot writes an episode's rows into (data, episode metadata), relative."""
+    return sorted(f.relative_to(root).as_posix() for pattern in ("data/*/*.parquet", "meta/episodes/*/*.parquet")
+                  for f in root.glob(pattern))
+
+
+def _stray_files(root: Path, doc: dict) -> list[Path]:
+    """Parquet files holding none of the committed episodes: what a dead append left behind. The
+    last commit lists its files; a folder committed before commits listed them is read instead."""
+    listed = doc["checkpoint"].get("files") if isinstance(doc.get("checkpoint"), dict) else None
+    if listed is not None:
+        listed = set(listed)
+        return [root / f for f in _parquet_files(root) if f not in listed]
+    committed, data_path, keep, stray = len(doc["episodes"]), _meta_state(root)["info"]["data_path"], set(), []
     for f in sorted(root.glob("meta/episodes/*/*.parquet")):
         try:
             t = pq.read_table(f, columns=["episode_index", "data/chunk_index", "data/file_index"]).to_pydict()
@@ -103,8 +114,10 @@ def _meta_state(root: Path) -> dict:
 
 
 def _checkpoint(root: Path) -> dict:
-    """The metadata as of a commit. lerobot orders stats.json by iterating a set, which differs
-    between processes, so it is rewritten here in feature order."""
+    """The metadata as of a commit, and the parquet files holding its episodes (so that a resume
+    finds a dead append's files without reading every episode's: flat cost per episode). lerobot
+    orders stats.json by iterating a set, which differs between processes, so it is rewritten
+    here in feature order."""
     from lerobot.utils.io_utils import write_json
     state = _meta_state(root)
     if state["stats"] is not None:
@@ -112,7 +125,7 @@ def _checkpoint(root: Path) -> dict:
         state["stats"] = {k: state["stats"][k]
                           for k in sorted(state["stats"], key=lambda k: (order.get(k, -1), k))}
         write_json(state["stats"], root / "meta" / "stats.json")
-    return state
+    return {**state, "files": _parquet_files(root)}
 
 
 def _rollback(root: Path, doc: dict) -> None:
@@ -122,10 +135,10 @@ def _rollback(root: Path, doc: dict) -> None:
     ckpt, meta = doc.get("checkpoint"), root / "meta"
     if not isinstance(ckpt, dict) or {"info", "stats", "tasks"} - set(ckpt):
         raise ValueError(f"{root / ANNOTATIONS}: corrupt annotations file (no checkpoint to resume from)")
-    for f in [*_stray_files(root, len(doc["episodes"])), root / (ANNOTATIONS + ".tmp")]:
+    for f in [*_stray_files(root, doc), root / (ANNOTATIONS + ".tmp")]:
         f.unlink(missing_ok=True)
     shutil.rmtree(root / "images", ignore_errors=True)
-    if _meta_state(root) != ckpt:
+    if _meta_state(root) != {k: ckpt[k] for k in ("info", "stats", "tasks")}:
         write_json(ckpt["info"], meta / "info.json")
         (meta / "stats.json").unlink(missing_ok=True)
         (meta / "tasks.parquet").unlink(missing_ok=True)
@@ -134,6 +147,11 @@ def _rollback(root: Path, doc: dict) -> None:
         if ckpt["tasks"]:
             write_tasks(pd.DataFrame({"task_index": range(len(ckpt["tasks"]))},
                                      index=pd.Index(ckpt["tasks"], name="task")), root)
+    if "files" in ckpt:
+        missing = [f for f in ckpt["files"] if not (root / f).is_file()]
+        if missing:
+            raise ValueError(f"{root / missing[0]}: missing, but {ANNOTATIONS} commits an episode to it")
+        return
     found = sum(pq.read_metadata(f).num_rows for f in root.glob("meta/episodes/*/*.parquet"))
     if found != len(doc["episodes"]):
         raise ValueError(f"{meta / 'episodes'}: holds {found} episodes but {ANNOTATIONS} "
@@ -160,25 +178,41 @@ def _commit(root: Path, doc: dict) -> None:
     os.replace(tmp, root / ANNOTATIONS)
 
 
+def _latest_episode(root: Path):
+    """What lerobot's writer needs of meta/episodes when it resumes: the last episode's row (where
+    its data and metadata files and frame indices end). lerobot's own `load_episodes` converts every
+    meta/episodes file through `datasets` on every resume, which made each episode of a 60-episode
+    recording cost 1.7x the first's (`marmot bench record`); one parquet read keeps it flat."""
+    import datasets.table
+
+    last = sorted((Path(root) / "meta" / "episodes").glob("*/*.parquet"))[-1]
+    table = pq.read_table(last)
+    episodes = datasets.Dataset(datasets.table.InMemoryTable(table.slice(table.num_rows - 1)))
+    return episodes.select_columns([key for key in episodes.features if not key.startswith("stats/")])
+
+
 @contextlib.contextmanager
-def _datasets_tamed(digest: str):
-    """Works around two habits of `datasets` under lerobot. Each data parquet is stamped with a
-    fingerprint hashed from the in-memory table, which holds the absolute paths of lerobot's
-    temporary PNGs: the episode's content hash instead makes identical episodes byte-identical
-    wherever the folder lives. And each resume converts all of meta/episodes into a fresh Arrow
-    cache: in ~/.cache one per episode would pile up O(episodes^2) bytes, so a scratch folder is used."""
+def _lerobot_tamed(digest: str):
+    """Works around three habits of `datasets` and lerobot when a recording resumes. Each data
+    parquet is stamped with a fingerprint hashed from the in-memory table, which holds the absolute
+    paths of lerobot's temporary PNGs: the episode's content hash instead makes identical episodes
+    byte-identical wherever the folder lives. Each resume converts all of meta/episodes into a
+    fresh Arrow cache: only the last episode is read (`_latest_episode`), and what `datasets` still
+    caches goes to a scratch folder instead of ~/.cache."""
     import datasets.arrow_dataset
     import datasets.config
+    import lerobot.datasets.dataset_metadata as metadata
 
-    saved = datasets.arrow_dataset.generate_fingerprint, datasets.config.HF_DATASETS_CACHE
+    saved = datasets.arrow_dataset.generate_fingerprint, datasets.config.HF_DATASETS_CACHE, metadata.load_episodes
     bars = not datasets.utils.are_progress_bars_disabled()  # add_episode hides the per-episode "Map" bar
     with tempfile.TemporaryDirectory(prefix="marmot-hf-cache-") as scratch:
         datasets.arrow_dataset.generate_fingerprint = lambda dataset: digest
         datasets.config.HF_DATASETS_CACHE = Path(scratch)
+        metadata.load_episodes = _latest_episode
         try:
             yield
         finally:
-            datasets.arrow_dataset.generate_fingerprint, datasets.config.HF_DATASETS_CACHE = saved
+            datasets.arrow_dataset.generate_fingerprint, datasets.config.HF_DATASETS_CACHE, metadata.load_episodes = saved
             if bars:
                 datasets.utils.enable_progress_bars()
 
@@ -252,7 +286,7 @@ class EpisodeWriter:
         for name in self.fields:
             digest.update(np.ascontiguousarray(frames[name]).data)
         before = set(self.root.rglob("*.parquet"))
-        with _datasets_tamed(digest.hexdigest()[:16]):
+        with _lerobot_tamed(digest.hexdigest()[:16]):
             ds = _lerobot().resume(self.repo_id, root=self.root, video_backend="pyav",
                                    image_writer_threads=_IMAGE_THREADS)
             try:
