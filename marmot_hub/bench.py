@@ -123,7 +123,9 @@ def bench_monitors(case, frames: int = 200, rounds: int = 5) -> dict:
     online_ms: one frame at a time, the monitor's whole cost (the source inference included), with
     its CPU % (of one core) and the process's resident memory then;
     offline_fps: a whole recorded episode in batches, reusing the driving model's recorded outputs
-    (the dataset's `action`) as MR sources; mr_frame_loop_fps: one MR scored frame by frame with
+    (the dataset's `action`) as MR sources; driving_model_offline_fps: the driving model's batched
+    `predict` on the same frames (its preprocessing included), the floor of an MR's offline cost (one
+    follow-up pass per frame), and per MR offline_over_forward, the ratio of the two; mr_frame_loop_fps: one MR scored frame by frame with
     separate source and follow-up inferences, as the reference scripts do; mr_all_offline_fps:
     frames/s of all five MRs scored offline in one call (compare with mr_frame_loop_fps / 5, the
     reference loop running the five monitors in turn). The report is about ratios, and the host's
@@ -171,14 +173,18 @@ def bench_monitors(case, frames: int = 200, rounds: int = 5) -> dict:
             cost = online_cost(step, images[:50] if key == "MCDropout" else images)
             if key not in best_online or cost["ms_per_frame"] < best_online[key]["ms_per_frame"]:
                 best_online[key] = cost
+        best_offline["driving"] = max(best_offline.get("driving", 0.0), _rate(frames, lambda: driving.predict(images)))
         for key, monitor in offline.items():
             best_offline[key] = max(best_offline.get(key, 0.0), _rate(frames, lambda: monitor.score(images, recorded)))
     result = {"driving_model_online_ms": best_online["driving"]["ms_per_frame"],
+              "driving_model_offline_fps": best_offline["driving"],
               "mr_all_online_ms": best_online["mr_all"]["ms_per_frame"],
               "mr_frame_loop_fps": round(1000 / best_online["loop"]["ms_per_frame"], 1),
               "mr_all_offline_fps": best_offline["mr_all"],
               "monitors": {name: {"online_ms": best_online[name]["ms_per_frame"], "offline_fps": best_offline[name],
-                                  "cpu_percent": best_online[name]["cpu_percent"], "rss_mb": best_online[name]["rss_mb"]}
+                                  "cpu_percent": best_online[name]["cpu_percent"], "rss_mb": best_online[name]["rss_mb"],
+                                  **({"offline_over_forward": round(best_offline[name] / best_offline["driving"], 3)}
+                                     if name in RELATIONS else {})}
                            for name in monitors},
               "rounds": rounds}
     result["cpu_percent"] = round(100 * (time.process_time() - cpu0) / (time.perf_counter() - wall0), 1)

@@ -45,6 +45,12 @@ def _run_case_study(args, run: Path):
     return run_case_study(_writable_dir(run), args.case_study)
 
 
+def _executor(args):
+    from marmot_hub.executor import ExecutorConfig, make_executor
+
+    return make_executor(ExecutorConfig(args.executor, args.address, args.workers, args.threads))
+
+
 def _check_protocol(case):
     from marmot_hub.evaluation.protocol import check_protocol
 
@@ -74,7 +80,7 @@ def cmd_record(args):
         _check_protocol(case)
     preset = load_preset(args.preset, case)
     record = record_evaluation if args.evaluation else record_training
-    paths = record(preset, args.out, case, args.seed, overwrite=args.overwrite, resume=args.resume)
+    paths = record(preset, args.out, case, args.seed, overwrite=args.overwrite, resume=args.resume, executor=_executor(args))
     for path in paths:
         print(path)
 
@@ -137,7 +143,7 @@ def _follow_up_driver(model, mr_name: str, seed: int):
 def cmd_train(args):
     from marmot_hub.training.zoo import train_zoo
 
-    index = train_zoo(args.preset, args.out, _run_case_study(args, args.out))
+    index = train_zoo(args.preset, args.out, _run_case_study(args, args.out), _executor(args))
     print(f"{len(index)} models in {args.out / 'models'} (index.json)")
 
 
@@ -148,7 +154,7 @@ def cmd_calibrate(args):
     case = _run_case_study(args, args.run)
     _check_protocol(case)
     preset = load_preset(args.preset, case)
-    found = calibrate_anomalies(args.run, preset.evaluation, preset.calibration, case, args.seed)
+    found = calibrate_anomalies(args.run, preset.evaluation, preset.calibration, case, args.seed, _executor(args))
     _print_frontiers(found, ("group", "kind", "circuit", "placement", "role", "intensity", "paper_level", "oob_rate", "laps"), args)
 
 
@@ -158,7 +164,7 @@ def cmd_mutate(args):
 
     case = _run_case_study(args, args.run)
     _check_protocol(case)
-    found = search_mutants(args.run, args.preset, load_preset(args.preset, case).evaluation, case, args.seed)
+    found = search_mutants(args.run, args.preset, load_preset(args.preset, case).evaluation, case, args.seed, _executor(args))
     _print_frontiers(found, ("operator", "parameter", "role", "killed", "p_value", "oob_rate", "steering_correlation",
                              "median_frames_to_oob"), args)
 
@@ -177,7 +183,7 @@ def cmd_score(args):
 
     if not args.out.is_dir():
         raise MarmotError(f"{args.out}: no such run folder")
-    scores = score_run(args.out)
+    scores = score_run(args.out, executor=_executor(args))
     print(f"{len(scores)} scores of {scores['monitor'].nunique()} monitors in {args.out / 'scores.parquet'}")
 
 
@@ -222,7 +228,7 @@ def cmd_import(args):
 def cmd_benchmark(args):
     from marmot_hub.pipeline import run_benchmark
 
-    run_benchmark(args.preset, args.out, _run_case_study(args, args.out), args.seed)
+    run_benchmark(args.preset, args.out, _run_case_study(args, args.out), args.seed, _executor(args))
 
 
 def cmd_serve(args):
@@ -259,6 +265,14 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--case-study", type=_case_study_name, metavar="NAME",
                        help="registered case study (default: the run's, else leorover; see `marmot case-studies`)")
 
+    def executor_options(p):
+        p.add_argument("--executor", choices=["serial", "ray"], default="serial",
+                       help="run the stage's independent tasks one after the other (default) or on a Ray cluster")
+        p.add_argument("--address", metavar="auto|HOST:PORT", help="ray: the cluster to join (default: start one here)")
+        p.add_argument("--workers", type=int, metavar="N", help="ray: tasks at once (default: the cluster's CPUs / threads)")
+        p.add_argument("--threads", type=int, metavar="N",
+                       help="torch threads per task (serial: torch's default; ray: 1); equal threads give equal outputs")
+
     p = sub.add_parser("case-studies", help="list the registered case studies")
     p.add_argument("--json", action="store_true", help="one JSON list")
     p.set_defaults(func=cmd_case_studies)
@@ -273,12 +287,14 @@ def build_parser() -> argparse.ArgumentParser:
     mode = p.add_mutually_exclusive_group()
     mode.add_argument("--overwrite", action="store_true", help="replace existing datasets")
     mode.add_argument("--resume", action="store_true", help="continue an interrupted recording")
+    executor_options(p)
     p.set_defaults(func=cmd_record)
 
     p = sub.add_parser("train", help="train the preset's model zoo from RUN/datasets into RUN/models")
     case_study_option(p)
     p.add_argument("--preset", required=True, help="recipe section of the case study's recipes: smoke, quick or paper")
     p.add_argument("--out", required=True, type=Path, help="run folder")
+    executor_options(p)
     p.set_defaults(func=cmd_train)
 
     p = sub.add_parser("drive", help="one closed-loop drive")
@@ -312,10 +328,12 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--preset", default="quick", help="preset name or YAML path (default quick)")
         p.add_argument("--seed", type=int, default=0)
         p.add_argument("--json", action="store_true", help="the frontiers as one JSON list")
+        executor_options(p)
         p.set_defaults(func=func)
 
     p = sub.add_parser("score", help="score every monitor on every evaluation episode of RUN")
     p.add_argument("--out", required=True, type=Path, help="run folder")
+    executor_options(p)
     p.set_defaults(func=cmd_score)
 
     p = sub.add_parser("evaluate", help="thresholds, metrics, tables, plots and report of a scored run")
@@ -350,6 +368,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--preset", required=True)
     p.add_argument("--out", required=True, type=Path)
     p.add_argument("--seed", type=int, default=0)
+    executor_options(p)
     p.set_defaults(func=cmd_benchmark)
 
     p = sub.add_parser("serve", help="drive the Udacity simulator: a Socket.IO server on its port, monitors online, laps recorded")

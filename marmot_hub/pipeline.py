@@ -13,6 +13,7 @@ from pathlib import Path
 
 from marmot_hub.evaluation import evaluate_run, score_run
 from marmot_hub.evaluation.protocol import check_protocol
+from marmot_hub.executor import SERIAL, Executor
 from marmot_hub.files import write_json_atomic
 from marmot_hub.frontier.calibration import calibrate_anomalies
 from marmot_hub.frontier.mutants import search_mutants
@@ -32,18 +33,21 @@ def _mark(out: Path, stage: str, info: dict) -> None:
     write_json_atomic(out / STAGES_DIR / f"{stage}.json", info)
 
 
-def run_benchmark(preset_name: str, out: Path, case, seed: int = 0) -> dict:
-    """Run the stages of a case study's benchmark that are not done yet; a stage cut off halfway
-    resumes where it stopped."""
+def run_benchmark(preset_name: str, out: Path, case, seed: int = 0, executor: Executor = SERIAL) -> dict:
+    """Run the stages of a case study's benchmark that are not done yet, each stage's tasks through
+    the executor; a stage cut off halfway resumes where it stopped."""
     check_protocol(case)
     preset = load_preset(preset_name, case)
     stages = {
-        "record": lambda: {"datasets": [str(p) for p in record_training(preset, out, case, seed, resume=True)]},
-        "train": lambda: {"models": len(train_zoo(preset_name, out, case))},
-        "calibrate": lambda: {"frontiers": len(calibrate_anomalies(out, preset.evaluation, preset.calibration, case, seed))},
-        "mutate": lambda: {"mutants": len(search_mutants(out, preset_name, preset.evaluation, case, seed))},
-        "evalrecord": lambda: {"datasets": [str(p) for p in record_evaluation(preset, out, case, seed, resume=True)]},
-        "score": lambda: {"rows": len(score_run(out))},
+        "record": lambda: {"datasets": [str(p) for p in record_training(preset, out, case, seed, resume=True,
+                                                                         executor=executor)]},
+        "train": lambda: {"models": len(train_zoo(preset_name, out, case, executor))},
+        "calibrate": lambda: {"frontiers": len(calibrate_anomalies(out, preset.evaluation, preset.calibration, case, seed,
+                                                                   executor))},
+        "mutate": lambda: {"mutants": len(search_mutants(out, preset_name, preset.evaluation, case, seed, executor))},
+        "evalrecord": lambda: {"datasets": [str(p) for p in record_evaluation(preset, out, case, seed, resume=True,
+                                                                             executor=executor)]},
+        "score": lambda: {"rows": len(score_run(out, executor=executor))},
         "evaluate": lambda: _headline(evaluate_run(out)),
     }
     summary = {}

@@ -18,12 +18,13 @@ import draccus
 import numpy as np
 from tqdm import tqdm
 
-from marmot_hub.case_studies import remember_case_study
+from marmot_hub.case_studies import get_case_study, remember_case_study
 from marmot_hub.datasets import EpisodeAnnotation, EpisodeWriter, completed_episodes, oob_transitions
 from marmot_hub.errors import MarmotError
+from marmot_hub.executor import SERIAL, Executor, Task
 from marmot_hub.frontier.calibration import CalibrationConfig, calibrated_setting
 from marmot_hub.frontier.probes import CalibrationFile
-from marmot_hub.models import ModelIndex
+from marmot_hub.models import ModelIndex, shared_model
 
 AUTO = "auto"  # a severity or intensity that `marmot calibrate` finds
 
@@ -138,7 +139,8 @@ def episode_seed(seed: int, dataset: str, index: int) -> int:
     return int(np.random.SeedSequence([seed, *dataset.encode(), index]).generate_state(1)[0])
 
 
-def record_training(preset: DatasetPreset, out: Path, case, seed: int = 0, *, overwrite=False, resume=False) -> list[Path]:
+def record_training(preset: DatasetPreset, out: Path, case, seed: int = 0, *, overwrite=False, resume=False,
+                    executor: Executor = SERIAL) -> list[Path]:
     """Record the preset's training datasets of a case study into out/datasets/training-<circuit>."""
     cfg, world, paths = preset.training, case.world, []
     remember_case_study(out, case)
@@ -148,16 +150,23 @@ def record_training(preset: DatasetPreset, out: Path, case, seed: int = 0, *, ov
         with EpisodeWriter(root, f"marmot/{name}", case, world.state_names, resume=resume, overwrite=overwrite,
                            side_cameras=case.side_cameras) as writer:
             start = completed_episodes(root) if resume else 0
-            for index in tqdm(range(start, cfg.episodes_per_circuit), desc=f"record {name}", unit="episode"):
-                ep_seed = episode_seed(seed, name, index)
-                scenario = world.training_scenario(cfg, circuit, np.random.default_rng(ep_seed), index)
-                episode = world.run_episode(scenario, world.expert(cfg.perturb_rate), ep_seed, case.side_cameras)
+            tasks = [Task(f"{name}/{index}", drive_training_episode, (case.name, cfg, circuit, episode_seed(seed, name, index), index))
+                     for index in range(start, cfg.episodes_per_circuit)]
+            for episode, ep_seed, reverse in tqdm(executor.map(tasks), total=len(tasks), desc=f"record {name}", unit="episode"):
                 writer.add_episode(episode.frames, EpisodeAnnotation(
                     case.name, "training", circuit, episode.num_frames, "expert", ep_seed,
-                    direction="cw" if scenario.reverse else "ccw", onset_frame=episode.onset_frame,
+                    direction="cw" if reverse else "ccw", onset_frame=episode.onset_frame,
                     oob_frame=episode.oob_frame, laps_completed=episode.laps_completed), case.task)
         paths.append(root)
     return paths
+
+
+def drive_training_episode(case_name: str, cfg: TrainingRecording, circuit: str, ep_seed: int, index: int):
+    """One expert episode of a training recording (a task): (episode, seed, driven clockwise)."""
+    case = get_case_study(case_name)
+    world = case.world
+    scenario = world.training_scenario(cfg, circuit, np.random.default_rng(ep_seed), index)
+    return world.run_episode(scenario, world.expert(cfg.perturb_rate), ep_seed, case.side_cameras), ep_seed, scenario.reverse
 
 
 TARGETS = ("misbehaving", "non_misbehaving")
@@ -219,16 +228,15 @@ def plan_evaluation(cfg: EvaluationRecording, index: ModelIndex, calibrated: lis
     return {name: drives for name, drives in plan.items() if drives}
 
 
-def record_evaluation(preset: DatasetPreset, out: Path, case, seed: int = 0, *, overwrite=False, resume=False) -> list[Path]:
+def record_evaluation(preset: DatasetPreset, out: Path, case, seed: int = 0, *, overwrite=False, resume=False,
+                      executor: Executor = SERIAL) -> list[Path]:
     """Drive the run's models through every planned evaluation drive into out/datasets/<group>-<circuit>.
 
     The original model drives the threshold, nominal and external drives, each mutant its internal
     ones; an episode is misbehaving when it left the road, whatever the drive aimed at. Evaluation
     recordings hold the front camera only (the one the model drives with)."""
-    from marmot_hub.models import load_model
-
     models_dir = Path(out) / "models"
-    cfg, world, loaded, paths = preset.evaluation, case.world, {}, []
+    cfg, world, paths = preset.evaluation, case.world, []
     remember_case_study(out, case)
     file = CalibrationFile(out)
     calibrated = file.read()["anomalies"] if file.path.is_file() else None
@@ -236,21 +244,27 @@ def record_evaluation(preset: DatasetPreset, out: Path, case, seed: int = 0, *, 
         root = Path(out) / "datasets" / name
         with EpisodeWriter(root, f"marmot/{name}", case, world.state_names, resume=resume, overwrite=overwrite) as writer:
             start = completed_episodes(root) if resume else 0
-            for i in tqdm(range(start, len(drives)), desc=f"record {name}", unit="episode"):
-                drive = drives[i]
-                if drive.driver not in loaded:
-                    loaded = {drive.driver: load_model(models_dir / drive.driver)}  # one model in memory at a time
-                model = loaded[drive.driver]
-                ep_seed = episode_seed(seed, name, i)
-                scenario = world.evaluation_scenario(cfg, drive, np.random.default_rng(ep_seed))
-                episode = world.run_episode(scenario, world.model_driver(lambda frame: model.predict(frame[None])[0]), ep_seed)
+            tasks = [Task(f"{name}/{i}", drive_evaluation_episode, (case.name, str(models_dir), cfg, drives[i], episode_seed(seed, name, i)))
+                     for i in range(start, len(drives))]
+            for i, (episode, scenario) in enumerate(tqdm(executor.map(tasks), total=len(tasks), desc=f"record {name}",
+                                                         unit="episode"), start):
+                drive, ep_seed = drives[i], episode_seed(seed, name, i)
                 oob_frames, recovery_frames = oob_transitions(episode.frames["oob"])
                 writer.add_episode(episode.frames, EpisodeAnnotation(
                     case.name, drive.group, drive.circuit, episode.num_frames, drive.driver, ep_seed,
                     anomaly=drive.anomaly, severity=drive.severity, target=drive.target,
                     onset_frame=0 if drive.group == "internal" else episode.onset_frame, oob_frame=episode.oob_frame,
-                    direction="ccw", laps_completed=episode.laps_completed, scenario=world.scenario_record(scenario),
+                    direction="ccw", laps_completed=episode.laps_completed, scenario=scenario,
                     oob_frames=oob_frames, recovery_frames=recovery_frames),
                     case.task)
         paths.append(root)
     return paths
+
+
+def drive_evaluation_episode(case_name: str, models: str, cfg: EvaluationRecording, drive: Drive, ep_seed: int):
+    """One evaluation drive by the run's model in closed loop (a task): (episode, its scenario record)."""
+    world = get_case_study(case_name).world
+    model = shared_model(Path(models) / drive.driver)
+    scenario = world.evaluation_scenario(cfg, drive, np.random.default_rng(ep_seed))
+    episode = world.run_episode(scenario, world.model_driver(lambda frame: model.predict(frame[None])[0]), ep_seed)
+    return episode, world.scenario_record(scenario)

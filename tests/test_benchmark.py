@@ -150,7 +150,7 @@ def test_an_interrupted_scoring_resumes_and_gives_the_same_outputs(smoke, tmp_pa
     (parts / ".half-written.parquet.tmp").write_bytes(b"torn")  # what a kill during a write leaves
     for name in ("scores.parquet", "metrics.json", ".stages/score.json", ".stages/evaluate.json"):
         (run / name).unlink()
-    code, out, err = marmot("benchmark", "--preset", "smoke", "--out", str(run))
+    code, out, err = marmot("benchmark", "--preset", "smoke", "--out", str(run), "--threads", "1")  # as the fixture
     assert code == 0, err
     assert f"{'score':>12}: cached" not in out and f"{'evalrecord':>12}: cached" in out
     pd.testing.assert_frame_equal(pd.read_parquet(run / "scores.parquet"), scores)
@@ -188,6 +188,6 @@ def test_an_interrupted_calibration_resumes_and_gives_the_same_file(smoke, tmp_p
     assert probes[0]["search"].startswith("anomaly:")
     (copy / "calibration.json").write_text(json.dumps({"anomalies": [], "mutants": [], "probes": probes[:1]}))
     for command in ("calibrate", "mutate"):
-        code, _, err = marmot(command, "--run", str(copy), "--preset", "smoke")
+        code, _, err = marmot(command, "--run", str(copy), "--preset", "smoke", "--threads", "1")
         assert code == 0, err[-2000:]
     assert json.loads((copy / "calibration.json").read_text()) == json.loads(before)

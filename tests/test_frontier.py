@@ -74,12 +74,13 @@ def test_probe_laps_stop_once_the_verdict_cannot_change():
         driven.append(i)
         return outcome
 
-    assert sample_laps(lambda i: lap(i, 40), 5) == [40] * 4  # 4 of 5 OOB is >= 0.8 whatever the fifth gives
+    assert sample_laps((lap(i, 40) for i in range(5)), 5) == [40] * 4  # 4 of 5 OOB is >= 0.8 whatever the fifth gives
+    assert driven == [0, 1, 2, 3]  # the fifth lap is not driven
     driven.clear()
-    assert sample_laps(lambda i: lap(i, None if i % 2 else 40), 5) == [40, None, 40, None]  # between the levels
+    assert sample_laps((lap(i, None if i % 2 else 40) for i in range(5)), 5) == [40, None, 40, None]  # between the levels
     # a mutant with 0 of 8 OOB laps so far cannot be killed by the rest against an original with 0 of 8
-    assert sample_laps(lambda i: None, 8, kill_decided(8, 0, 8, 0.05)) == [None] * 5
-    assert sample_laps(lambda i: 50, 8, kill_decided(8, 0, 8, 0.05)) == [50] * 4  # 4 of 8 is already significant
+    assert sample_laps((None for _ in range(8)), 8, kill_decided(8, 0, 8, 0.05)) == [None] * 5
+    assert sample_laps((50 for _ in range(8)), 8, kill_decided(8, 0, 8, 0.05)) == [50] * 4  # 4 of 8 is already significant
 
 
 def test_placements_find_the_sharpest_curve_and_the_straightest_stretch():

@@ -40,7 +40,7 @@ def test_round_trip_gives_the_same_metrics(published, tmp_path):
     assert ds.num_episodes >= 1
     LeoRoverNet.from_pretrained(copy / "models" / "leorover-dnn")
     assert json.loads((copy / "models" / "leorover-dnn" / ".marmot_pull.json").read_text())["revision"]
-    for args in (["score", "--out", str(copy)], ["evaluate", "--run", str(copy)]):
+    for args in (["score", "--out", str(copy), "--threads", "1"], ["evaluate", "--run", str(copy)]):  # as the smoke run
         code, _, err = marmot(*args)
         assert code == 0, err
     original, pulled = (json.loads((r / "metrics.json").read_text()) for r in (run, copy))

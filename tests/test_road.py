@@ -271,15 +271,12 @@ def test_a_protocol_not_built_is_refused_in_one_line():
 
 
 @pytest.mark.slow
-def test_record_and_train_dave2(tmp_path):
+def test_record_and_train_dave2(dave2_smoke):
     """The smoke preset's training laps (three cameras) and zoo: Dave-2, its ensemble and MC-dropout
     variant on the side-camera data, SelfOracle on the centre frames; cards and weights load."""
     from marmot_hub.training.zoo import TrainingSet
 
-    run = tmp_path / "run"
-    for stage in ("record", "train"):
-        code, _, err = marmot(stage, "--case-study", "dave2", "--preset", "smoke", "--out", str(run))
-        assert code == 0, err[-2000:]
+    run = dave2_smoke[0]  # its record and train stages
     names = {e["name"] for e in json.loads((run / "models" / "index.json").read_text())}
     mutants = {n for n in names if n.startswith("mutant-")}
     assert names - mutants == {"dave2", "dave2-ensemble-1", "dave2-ensemble-2", "dave2-mcdropout",

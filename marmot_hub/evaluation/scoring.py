@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import shutil
+from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
@@ -18,6 +19,7 @@ from tqdm import tqdm
 
 from marmot_hub.datasets import iter_episodes, read_episodes
 from marmot_hub.errors import MarmotError
+from marmot_hub.executor import SERIAL, Executor, Task
 from marmot_hub.files import write_json_atomic, write_parquet_atomic
 from marmot_hub.monitors import (MONITOR_NAMES, RELATIONS, MetamorphicSuite, MonitorContext, MonitorUnavailable, ar_filter,
                                  build_monitor, checked_scores, get_mr)
@@ -61,20 +63,20 @@ def episodes_table(run: Path) -> pd.DataFrame:
 class DriverMonitors:
     """The monitors watching one driving model, built once; every registered MR among them goes
     through one batched MetamorphicMonitor (each relation keeps its own random stream, so its scores are the ones
-    the single-MR monitor gives). A monitor that has no models for a mutant driver is left out of its drives."""
+    the single-MR monitor gives). A monitor that has no models for a mutant driver is left out of its
+    drives and named in `unscored`."""
 
-    def __init__(self, specs: list[str], context: MonitorContext, original: bool, unscored: dict[str, list[str]]):
-        """unscored: monitor -> the drivers it could not watch, filled in here."""
+    def __init__(self, specs: list[str], context: MonitorContext, original: bool):
         mrs = [s for s in specs if s in RELATIONS]
         self.suite = MetamorphicSuite(context.load(context.driver), [get_mr(n) for n in mrs]) if mrs else None
-        self.others = []
+        self.others, self.unscored = [], []
         for spec in (s for s in specs if s not in RELATIONS):
             try:
                 self.others.append(build_monitor(spec, context))
             except MonitorUnavailable:
                 if original:
                     raise
-                unscored.setdefault(spec, []).append(context.driver)
+                self.unscored.append(spec)
 
     def score(self, frames: np.ndarray, actions: np.ndarray, seed: int, episode: str) -> dict[str, np.ndarray]:
         """Raw scores of one episode by monitor name, checked (NaN or a wrong length is an error)."""
@@ -89,20 +91,34 @@ class DriverMonitors:
         return {name: checked_scores(name, s, len(frames), episode) for name, s in out.items()}
 
 
-def score_dataset(root: Path, specs: list[str], models: Path, cache: dict, unscored: dict) -> pd.DataFrame:
-    """Scores (SPEC §7) of every episode of one dataset by the given monitors."""
-    parts = []
+@lru_cache(maxsize=1)
+def _driver_monitors(specs: tuple[str, ...], models: str, driver: str | None, stamp: int) -> DriverMonitors:
+    return DriverMonitors(list(specs), MonitorContext(Path(models), driver), driver is None)
+
+
+def driver_monitors(specs: list[str], models: Path, driver: str | None) -> DriverMonitors:
+    """One driver's monitors, built once per process (one driver's in memory at a time: datasets are
+    grouped by driver; built again when the run's model index changes)."""
+    index = Path(models) / "index.json"
+    return _driver_monitors(tuple(specs), str(models), driver, index.stat().st_mtime_ns if index.is_file() else 0)
+
+
+def score_dataset(root: Path, specs: list[str], models: Path) -> tuple[pd.DataFrame, dict[str, list[str]]]:
+    """Scores (SPEC §7) of every episode of one dataset by the given monitors (a task), and the
+    monitors left out of some drivers' drives: {monitor: [driver, ...]}."""
+    parts, unscored = [], {}
     for annotation, frames in tqdm(iter_episodes(root), total=len(read_episodes(root)), desc=f"score {root.name}",
                                    unit="episode", leave=False):
         driver = annotation.get("driver")  # None: the run's original driving model
-        if driver not in cache:
-            cache.clear()  # one driver's monitors in memory at a time (datasets are grouped by driver)
-            cache[driver] = DriverMonitors(specs, MonitorContext(models, driver), driver is None, unscored)
+        monitors = driver_monitors(specs, models, driver)
+        for spec in monitors.unscored:
+            if driver not in unscored.setdefault(spec, []):
+                unscored[spec].append(driver)
         episode = f"{root.name}/{annotation['episode_index']}"
-        for name, raw in cache[driver].score(frames["image"], frames["action"], annotation["seed"], episode).items():
+        for name, raw in monitors.score(frames["image"], frames["action"], annotation["seed"], episode).items():
             parts.append(pd.DataFrame({"monitor": name, "dataset": root.name, "episode_index": annotation["episode_index"],
                                        "frame_index": frames["frame_index"], "score": raw, "score_filtered": ar_filter(raw)}))
-    return pd.concat(parts, ignore_index=True)
+    return pd.concat(parts, ignore_index=True), unscored
 
 
 def measure_cost(specs: list[str], run: Path, frames: np.ndarray) -> dict[str, dict]:
@@ -115,7 +131,7 @@ def measure_cost(specs: list[str], run: Path, frames: np.ndarray) -> dict[str, d
     return cost
 
 
-def score_run(run: Path, specs: list[str] = list(MONITOR_NAMES)) -> pd.DataFrame:
+def score_run(run: Path, specs: list[str] = list(MONITOR_NAMES), executor: Executor = SERIAL) -> pd.DataFrame:
     """Score the run's evaluation episodes with `specs` (names or module:factory); merges into
     RUN/scores.parquet, replacing earlier scores of the same monitors. Returns the scores."""
     run = Path(run)
@@ -125,18 +141,19 @@ def score_run(run: Path, specs: list[str] = list(MONITOR_NAMES)) -> pd.DataFrame
             build_monitor(spec, MonitorContext(run / "models"))
     parts_dir = run / PARTS / "-".join(sorted(s.replace(":", "_").replace("/", "_") for s in specs))
     parts_dir.mkdir(parents=True, exist_ok=True)
-    cache, scored, unscored = {}, [], {}
     roots = evaluation_datasets(run)
-    for root in tqdm(roots, desc="score", unit="dataset"):
-        part = parts_dir / f"{root.name}.parquet"
-        if not part.is_file():
-            write_parquet_atomic(score_dataset(root, specs, run / "models", cache, unscored), part)
-        scored.append(pd.read_parquet(part))
+    todo = [root for root in roots if not (parts_dir / f"{root.name}.parquet").is_file()]
+    unscored: dict[str, list[str]] = {}
+    tasks = [Task(root.name, score_dataset, (root, list(specs), run / "models")) for root in todo]
+    for root, (table, left_out) in tqdm(zip(todo, executor.map(tasks)), total=len(todo), desc="score", unit="dataset"):
+        write_parquet_atomic(table, parts_dir / f"{root.name}.parquet")
+        for spec, drivers in left_out.items():
+            unscored.setdefault(spec, []).extend(d for d in drivers if d not in unscored[spec])
     for monitor, drivers in unscored.items():
         tqdm.write(f"{monitor}: not scored on the drives of {len(drivers)} mutant(s) without its models "
                    f"({', '.join(drivers[:3])}{', ...' if len(drivers) > 3 else ''})")
-    new = pd.concat(scored, ignore_index=True)
-    cache.clear()
+    new = pd.concat([pd.read_parquet(parts_dir / f"{root.name}.parquet") for root in roots], ignore_index=True)
+    _driver_monitors.cache_clear()
     nominal = episodes.loc[episodes["group"].isin(["threshold", "nominal"]), "dataset"]
     if nominal.empty:
         raise MarmotError(f"{run / 'datasets'}: no threshold or nominal recording to measure the monitors' cost on")

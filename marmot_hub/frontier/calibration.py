@@ -20,6 +20,7 @@ import numpy as np
 from tqdm import tqdm
 
 from marmot_hub.errors import MarmotError
+from marmot_hub.executor import SERIAL, Executor, Task
 from marmot_hub.frontier.probes import CalibrationFile, probe_record, probe_seed, sample_laps
 from marmot_hub.frontier.search import MISBEHAVING_RATE, Bisection, frontier_intensities
 from marmot_hub.sim.corruptions import CORRUPTIONS, PAPER_LEVELS, max_severity
@@ -101,32 +102,24 @@ def anomaly_searches(cfg: CalibrationConfig, circuits: list[str], world) -> list
     return searches
 
 
-def calibrate_anomalies(run: Path, evaluation, cfg: CalibrationConfig, case, seed: int = 0) -> list[dict]:
+def calibrate_anomalies(run: Path, evaluation, cfg: CalibrationConfig, case, seed: int = 0,
+                        executor: Executor = SERIAL) -> list[dict]:
     """Every anomaly search of the run, written to RUN/calibration.json as it goes; returns the frontiers."""
-    from marmot_hub.models import ModelIndex, load_model
-    from marmot_hub.record import Drive
+    from marmot_hub.models import ModelIndex
 
-    world, file = case.world, CalibrationFile(run)
-    models = Path(run) / "models"
+    file, models = CalibrationFile(run), Path(run) / "models"
     original = ModelIndex(models).driving_model
-    model = load_model(models / original)
-    driver = world.model_driver(lambda frame: model.predict(frame[None])[0])
     found = []
-    for search in tqdm(anomaly_searches(cfg, evaluation.circuits, world), desc="calibrate", unit="kind"):
+    for search in tqdm(anomaly_searches(cfg, evaluation.circuits, case.world), desc="calibrate", unit="kind"):
         recorded = file.probes(search.key)
 
         def rate(intensity: float, search=search, recorded=recorded) -> float:
             if intensity not in recorded:
-                drive = Drive(search.group, search.circuit, original, None, search.kind, search.setting(intensity))
-
-                def lap(i: int) -> int | None:
-                    lap_seed = probe_seed(seed, search.key, i)
-                    scenario = world.evaluation_scenario(evaluation, drive, np.random.default_rng(lap_seed))
-                    corruption = scenario.corruption and replace(scenario.corruption, onset_frame=0)
-                    scenario = replace(scenario, laps=cfg.probe_laps, corruption=corruption)
-                    return world.run_episode(scenario, driver, lap_seed).oob_frame
-
-                recorded[intensity] = probe_record(search.key, intensity, sample_laps(lap, cfg.laps))
+                laps = [Task(f"{search.key}@{intensity:g}/{i}", drive_probe_lap,
+                             (case.name, str(models), original, evaluation, cfg.probe_laps, search, intensity,
+                              probe_seed(seed, search.key, i)))
+                        for i in range(cfg.laps)]
+                recorded[intensity] = probe_record(search.key, intensity, sample_laps(executor.map(laps), cfg.laps))
                 file.add_probe(recorded[intensity])
             return recorded[intensity]["oob_rate"]
 
@@ -137,6 +130,22 @@ def calibrate_anomalies(run: Path, evaluation, cfg: CalibrationConfig, case, see
                 found.append(_frontier_entry(search, role, intensity, recorded[intensity], case.paper_severities(search.kind, role)))
     file.update(anomalies=found)
     return found
+
+
+def drive_probe_lap(case_name: str, models: str, original: str, evaluation, probe_laps: float, search: AnomalySearch,
+                    intensity: float, lap_seed: int) -> int | None:
+    """One probe lap of the original model under the search's anomaly at an intensity (a task): its OOB frame."""
+    from marmot_hub.case_studies import get_case_study
+    from marmot_hub.models import shared_model
+    from marmot_hub.record import Drive
+
+    world = get_case_study(case_name).world
+    model = shared_model(Path(models) / original)
+    drive = Drive(search.group, search.circuit, original, None, search.kind, search.setting(intensity))
+    scenario = world.evaluation_scenario(evaluation, drive, np.random.default_rng(lap_seed))
+    corruption = scenario.corruption and replace(scenario.corruption, onset_frame=0)
+    scenario = replace(scenario, laps=probe_laps, corruption=corruption)
+    return world.run_episode(scenario, world.model_driver(lambda frame: model.predict(frame[None])[0]), lap_seed).oob_frame
 
 
 def _frontier_entry(search: AnomalySearch, role: str, intensity: float, probe: dict, paper: tuple[int, ...]) -> dict:

@@ -16,12 +16,15 @@ from __future__ import annotations
 from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
+from typing import Iterator
 
 import numpy as np
 from tqdm import tqdm
 
+from marmot_hub.executor import SERIAL, Executor, Task
 from marmot_hub.frontier.probes import CalibrationFile, kill_decided, probe_record, probe_seed, sample_laps
 from marmot_hub.frontier.search import ALPHA, Bisection, killed
+from marmot_hub.models import shared_model
 
 ORIGINAL = "original"
 
@@ -41,42 +44,34 @@ def _search_key(operator: str) -> str:
 class MutantProber:
     """Drives a run's models on the probe laps shared by the original and every mutant."""
 
-    def __init__(self, run: Path, evaluation, case, laps: int, seed: int):
+    def __init__(self, run: Path, evaluation, case, laps: int, seed: int, executor: Executor):
         from marmot_hub.models import ModelIndex
 
         self.run, self.evaluation, self.case, self.laps, self.seed = Path(run), evaluation, case, laps, seed
+        self.executor = executor
         self.original = ModelIndex(self.run / "models").driving_model
         self.frames: list[np.ndarray] = []  # the original's probe frames on the first circuit
-        self._loaded: dict = {}
-
-    def model(self, name: str):
-        """A run's model, loaded once while its laps are driven (one model in memory at a time)."""
-        from marmot_hub.models import load_model
-
-        if name not in self._loaded:
-            self._loaded = {name: load_model(self.run / "models" / name)}
-        return self._loaded[name]
 
     def laps_of(self, names: list[str]) -> list[tuple[str, str, int]]:
         """(model, circuit, lap) in driving order: every model takes its turn on every circuit."""
         return [(name, circuit, lap) for lap in range(self.laps) for circuit in self.evaluation.circuits for name in names]
 
-    def drive(self, name: str, circuit: str, lap: int, keep_frames: bool = False) -> int | None:
-        from marmot_hub.record import Drive
-
-        world, model = self.case.world, self.model(name)
-        lap_seed = probe_seed(self.seed, f"mutant:{circuit}", lap)
-        scenario = world.evaluation_scenario(self.evaluation, Drive("internal", circuit, name), np.random.default_rng(lap_seed))
-        episode = world.run_episode(scenario, world.model_driver(lambda frame: model.predict(frame[None])[0]), lap_seed)
-        if keep_frames and circuit == self.evaluation.circuits[0]:
-            self.frames.append(episode.frames["image"])
-        return episode.oob_frame
+    def drive(self, turns: list[tuple[str, str, int]], keep_frames: bool = False) -> Iterator[int | None]:
+        """The OOB frames of the turns' laps, in order, driven through the executor."""
+        tasks = [Task(f"{name}@{circuit}/{lap}", drive_mutant_lap,
+                      (self.case.name, str(self.run / "models"), self.evaluation, name, circuit,
+                       probe_seed(self.seed, f"mutant:{circuit}", lap), keep_frames and circuit == self.evaluation.circuits[0]))
+                 for name, circuit, lap in turns]
+        for oob_frame, frames in self.executor.map(tasks):
+            if frames is not None:
+                self.frames.append(frames)
+            yield oob_frame
 
     @cached_property
     def reference(self) -> tuple[np.ndarray, np.ndarray]:
         """The original's nominal probe frames of the first circuit and its steering on them."""
         frames = np.concatenate(self.frames)
-        original = self.model(self.original)
+        original = shared_model(self.run / "models" / self.original)
         return frames, original.predict(frames)[:, original.steering_index]
 
     def steering_correlation(self, names: list[str]) -> float:
@@ -85,19 +80,30 @@ class MutantProber:
         frames, reference = self.reference
         values = []
         for name in names:
-            model = self.model(name)
+            model = shared_model(self.run / "models" / name)
             steering = model.predict(frames)[:, model.steering_index]
             values.append(0.0 if steering.std() < 1e-9 else float(np.corrcoef(reference, steering)[0, 1]))
         return round(float(np.mean(values)), 4)
 
 
-def search_mutants(run: Path, preset: str, evaluation, case, seed: int = 0) -> list[dict]:
+def drive_mutant_lap(case_name: str, models: str, evaluation, name: str, circuit: str, lap_seed: int, keep_frames: bool):
+    """One probe lap of a run's model (a task): (its OOB frame, its frames where asked for)."""
+    from marmot_hub.case_studies import get_case_study
+    from marmot_hub.record import Drive
+
+    world, model = get_case_study(case_name).world, shared_model(Path(models) / name)
+    scenario = world.evaluation_scenario(evaluation, Drive("internal", circuit, name), np.random.default_rng(lap_seed))
+    episode = world.run_episode(scenario, world.model_driver(lambda frame: model.predict(frame[None])[0]), lap_seed)
+    return episode.oob_frame, episode.frames["image"] if keep_frames else None
+
+
+def search_mutants(run: Path, preset: str, evaluation, case, seed: int = 0, executor: Executor = SERIAL) -> list[dict]:
     """The mutant search of every `auto` operator of the case study's preset; RUN/calibration.json
     gets its probes and results, RUN/models the configurations it trained (chosen ones with their set)."""
     from marmot_hub.models import ModelIndex
     from marmot_hub.training.mutations import AUTO, OPERATORS, Mutation
     from marmot_hub.training.recipes import load_recipe
-    from marmot_hub.training.zoo import TrainingSet, mutant_specs, train_models
+    from marmot_hub.training.zoo import mutant_specs, train_models
 
     recipe, mcdropout = load_recipe("mutants", preset, case), load_recipe("mcdropout", preset, case)
     wanted = {role: {m.operator for m in getattr(recipe, role) if m.parameter == AUTO} for role in ("misbehaving", "non_misbehaving")}
@@ -105,12 +111,12 @@ def search_mutants(run: Path, preset: str, evaluation, case, seed: int = 0) -> l
     if not operators:
         return []
     cfg: MutantSearchConfig = recipe.search
-    file, prober, data = CalibrationFile(run), MutantProber(run, evaluation, case, cfg.laps, seed), TrainingSet(run)
+    file, prober = CalibrationFile(run), MutantProber(run, evaluation, case, cfg.laps, seed, executor)
     total = len(prober.laps_of(list(range(recipe.models_per_config))))
 
     # the original's laps (as many as a configuration's): the reference of every kill test, and its frames
-    outcomes = [prober.drive(prober.original, circuit, lap, keep_frames=True)
-                for _, circuit, lap in prober.laps_of([ORIGINAL] * recipe.models_per_config)]
+    outcomes = list(prober.drive([(prober.original, circuit, lap) for _, circuit, lap in
+                                  prober.laps_of([ORIGINAL] * recipe.models_per_config)], keep_frames=True))
     reference = probe_record(_search_key(ORIGINAL), 0, outcomes)
     file.add_probe(reference)
     results = []
@@ -122,9 +128,8 @@ def search_mutants(run: Path, preset: str, evaluation, case, seed: int = 0) -> l
             mutation = Mutation(op, value)
             specs = mutant_specs(mutation, None, recipe, case)
             if value not in probes:
-                train_models(specs, preset, run, case, desc=f"mutant {mutation.slug}", data=data)
-                turns = prober.laps_of([s.name for s in specs])
-                outcomes = sample_laps(lambda i: prober.drive(*turns[i]), total,
+                train_models(specs, preset, run, case, desc=f"mutant {mutation.slug}", executor=executor)
+                outcomes = sample_laps(prober.drive(prober.laps_of([s.name for s in specs])), total,
                                        kill_decided(total, reference["oob"], reference["laps"], ALPHA))
                 is_killed, p = killed(sum(o is not None for o in outcomes), len(outcomes), reference["oob"], reference["laps"])
                 probes[value] = probe_record(key, value, outcomes, killed=is_killed, p_value=round(p, 6),
@@ -146,7 +151,7 @@ def search_mutants(run: Path, preset: str, evaluation, case, seed: int = 0) -> l
     if recipe.mcdropout:
         specs = [s for r in results for s in mutant_specs(Mutation(r["operator"], r["parameter"]), r["role"], recipe, case,
                                                            seeds=False, mcdropout=True, dropout=mcdropout.dropout)]
-        train_models(specs, preset, run, case, desc="mutant mc-dropout", data=data)
+        train_models(specs, preset, run, case, desc="mutant mc-dropout", executor=executor)
     file.update(mutants=results)
     for probes in (file.probes(_search_key(op)) for op in operators):
         for probe in probes.values():

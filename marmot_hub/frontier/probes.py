@@ -14,7 +14,7 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable
+from typing import Callable, Iterator
 
 import numpy as np
 
@@ -35,19 +35,23 @@ def rate_class(oob: int, laps: int) -> str:
     return "misbehaving" if rate >= MISBEHAVING_RATE else "non_misbehaving" if rate <= NON_MISBEHAVING_RATE else "between"
 
 
-def sample_laps(drive: Callable[[int], int | None], laps: int, decided: Callable[[int, int], bool] | None = None) -> list[int | None]:
-    """OOB frames (None: stayed on the road) of up to `laps` seeded laps, stopping once `decided(oob,
-    driven)` holds; by default once the rate's class cannot change whatever the rest give."""
+def sample_laps(outcomes: Iterator[int | None], laps: int, decided: Callable[[int, int], bool] | None = None) -> list[int | None]:
+    """OOB frames (None: stayed on the road) of up to `laps` seeded laps, taken from `outcomes` (an
+    executor's results, in lap order) until `decided(oob, driven)` holds; by default once the
+    rate's class cannot change whatever the rest give. The laps not needed are not driven (serial)
+    or cancelled (Ray)."""
     def settled(oob: int, driven: int) -> bool:
         return rate_class(oob, laps) == rate_class(oob + laps - driven, laps)
 
     decided = decided or settled
-    outcomes: list[int | None] = []
-    while len(outcomes) < laps:
-        outcomes.append(drive(len(outcomes)))
-        if decided(sum(o is not None for o in outcomes), len(outcomes)):
+    taken: list[int | None] = []
+    for outcome in outcomes:
+        taken.append(outcome)
+        if len(taken) == laps or decided(sum(o is not None for o in taken), len(taken)):
             break
-    return outcomes
+    if hasattr(outcomes, "close"):
+        outcomes.close()
+    return taken
 
 
 def kill_decided(laps: int, original_oob: int, original_laps: int, alpha: float) -> Callable[[int, int], bool]:

@@ -8,6 +8,7 @@ refused before anything is deserialised.
 from __future__ import annotations
 
 import json
+from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
@@ -129,3 +130,15 @@ def load_model(path) -> MarmotModel:
         return model_class(architecture, where=config_file).from_pretrained(folder)
     except TypeError as exc:
         raise MarmotError(f"{config_file}: config does not fit {architecture} ({exc})") from None
+
+
+@lru_cache(maxsize=1)
+def _shared(folder: str, modified: int) -> MarmotModel:
+    return load_model(folder)
+
+
+def shared_model(path) -> MarmotModel:
+    """The model in `path`, loaded once per process while the tasks that use it go on (one model in
+    memory at a time; loaded again when its weights change)."""
+    weights = Path(path) / WEIGHTS
+    return _shared(str(path), weights.stat().st_mtime_ns if weights.is_file() else 0)

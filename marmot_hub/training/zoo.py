@@ -10,6 +10,7 @@ from __future__ import annotations
 import os
 import shutil
 from dataclasses import dataclass
+from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
@@ -18,6 +19,7 @@ from tqdm import tqdm
 
 from marmot_hub.datasets import dataset_fingerprint, read_frames
 from marmot_hub.errors import MarmotError
+from marmot_hub.executor import SERIAL, Executor, Task
 from marmot_hub.models import ModelIndex, build_model
 from marmot_hub.training.augment import driving_augment, selforacle_augment
 from marmot_hub.training.cards import write_card
@@ -139,32 +141,51 @@ def train_model(spec: ModelSpec, data: TrainingSet) -> tuple[torch.nn.Module, Fi
 
 
 def train_models(specs: list[ModelSpec], preset: str, run: Path, case, desc: str = "train zoo",
-                 data: TrainingSet | None = None) -> list[dict]:
-    """Train the specs not yet in RUN/models (each folder complete before it is renamed into place)
-    and add them to the index, keeping its other entries; returns the specs' entries."""
+                 executor: Executor = SERIAL) -> list[dict]:
+    """Train the specs not yet in RUN/models and add them to the index, keeping its other entries;
+    returns the specs' entries. Each model is trained (a task) into a temporary folder that is
+    renamed into place here once complete, in spec order."""
     models = Path(run) / "models"
     models.mkdir(parents=True, exist_ok=True)
     index_file = ModelIndex(models)
     order = [e["name"] for e in index_file.entries] if index_file.exists() else []
     index = {e["name"]: e for e in index_file.entries} if index_file.exists() else {}
-    for spec in tqdm(specs, desc=desc, unit="model", leave=False):
+    todo = [s for s in specs if not (s.name in index and (models / s.name / "model.safetensors").is_file())]
+    tasks = [Task(spec.name, train_into_folder, (spec, preset, str(run), case.name)) for spec in todo]
+    for spec, entry in tqdm(zip(todo, executor.map(tasks)), total=len(todo), desc=desc, unit="model", leave=False):
         final = models / spec.name
-        if spec.name in index and (final / "model.safetensors").is_file():
-            continue
-        data = data or TrainingSet(run)
-        model, result = train_model(spec, data)
-        tmp = models / f".tmp-{spec.name}"
-        shutil.rmtree(tmp, ignore_errors=True)
-        model.save_pretrained(tmp)
-        write_card(tmp, spec, result, preset, data.sources, case)
         shutil.rmtree(final, ignore_errors=True)
-        os.replace(tmp, final)
-        index[spec.name] = spec.index_entry(result)
+        os.replace(models / f".tmp-{spec.name}", final)
+        index[spec.name] = entry
         order += [spec.name] if spec.name not in order else []
         index_file.write([index[name] for name in order])
     return [index[s.name] for s in specs]
 
 
-def train_zoo(preset: str, run: Path, case) -> list[dict]:
+def train_into_folder(spec: ModelSpec, preset: str, run: str, case_name: str) -> dict:
+    """Train one model (a task) into RUN/models/.tmp-<name> (weights, config, card); its index entry."""
+    from marmot_hub.case_studies import get_case_study
+
+    data = training_set(Path(run))
+    model, result = train_model(spec, data)
+    tmp = Path(run) / "models" / f".tmp-{spec.name}"
+    shutil.rmtree(tmp, ignore_errors=True)
+    model.save_pretrained(tmp)
+    write_card(tmp, spec, result, preset, data.sources, get_case_study(case_name))
+    return spec.index_entry(result)
+
+
+@lru_cache(maxsize=1)
+def _training_set(run: str, stamp: tuple) -> TrainingSet:
+    return TrainingSet(Path(run))
+
+
+def training_set(run: Path) -> TrainingSet:
+    """The run's training set, decoded once per process (again when its data files change)."""
+    files = sorted((Path(run) / "datasets").glob("training-*/data/**/*.parquet"))
+    return _training_set(str(run), tuple((str(f), f.stat().st_mtime_ns, f.stat().st_size) for f in files))
+
+
+def train_zoo(preset: str, run: Path, case, executor: Executor = SERIAL) -> list[dict]:
     """Train every model of the case study's preset not yet in RUN/models; returns their entries."""
-    return train_models(plan_zoo(preset, case), preset, run, case)
+    return train_models(plan_zoo(preset, case), preset, run, case, executor=executor)
