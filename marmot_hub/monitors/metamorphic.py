@@ -23,7 +23,8 @@ class MetamorphicSuite:
     def score_all(self, frames: np.ndarray, outputs: np.ndarray | None = None) -> np.ndarray:
         """(N, relations) scores of consecutive frames of the current episode."""
         follow_ups = [r.transform_batch(frames, rng) for r, rng in zip(self.relations, self.rngs)]
-        batch = np.concatenate(follow_ups if outputs is not None else [frames, *follow_ups])
+        parts = follow_ups if outputs is not None else [frames, *follow_ups]
+        batch = parts[0] if len(parts) == 1 else np.concatenate(parts)  # one relation offline: no copy
         steering = self.model.steering_index
         predicted = self.model.predict(batch)[:, steering].reshape(-1, len(frames))
         source = outputs[:, steering] if outputs is not None else predicted[0]

@@ -46,12 +46,13 @@ def increase_contrast(frames, rng, saturation: int = 50):
 def add_noise(frames, rng, max_rate: float = 0.2):
     """Each value changes by a rate uniform in [-max_rate, max_rate] of full scale, rounded and clipped.
 
-    The rate comes from a 16-bit uniform integer per value; frames take them from `rng` in order
-    (numpy draws two per 32-bit word, and a frame has an even count of values), so a frame gets
-    the same noise alone or in a batch. One saturating OpenCV `addWeighted` scales, shifts, adds
-    and rounds: frame + (bits + 1/2) * step - max_rate * 255.
+    The rate comes from a 16-bit uniform integer per value: the generator's raw 64-bit words cut in
+    four, the cheapest draw numpy has (half the time of `integers`: 44 against 89 us per 120x160
+    frame). Frames take them from `rng` in order and a frame has a multiple of four values, so a
+    frame gets the same noise alone or in a batch. One saturating OpenCV `addWeighted` scales,
+    shifts, adds and rounds: frame + (bits + 1/2) * step - max_rate * 255.
     """
-    bits = rng.integers(0, 2**16, frames.shape, dtype=np.uint16)
+    bits = rng.bit_generator.random_raw(-(-frames.size // 4)).view("<u2")[:frames.size].reshape(frames.shape)
     step = 2 * max_rate * 255 / 2**16
     noisy = cv2.addWeighted(as_rows(frames), 1.0, as_rows(bits), step, step / 2 - max_rate * 255, dtype=cv2.CV_8U)
     return noisy.reshape(frames.shape)
@@ -59,7 +60,10 @@ def add_noise(frames, rng, max_rate: float = 0.2):
 
 def blur(frames, rng, ksize: tuple[int, int] = (1, 5)):
     """Normalised box filter, OpenCV `blur` with ksize (1, 5): 1 pixel wide, 5 rows tall."""
-    return np.stack([cv2.blur(f, ksize) for f in frames])
+    out = np.empty_like(frames)
+    for frame, blurred in zip(frames, out):
+        cv2.blur(frame, ksize, dst=blurred)
+    return out
 
 
 def flip(frames, rng):
