@@ -103,7 +103,7 @@ def search_mutants(run: Path, preset: str, evaluation, case, seed: int = 0, exec
     from marmot_hub.models import ModelIndex
     from marmot_hub.training.mutations import AUTO, OPERATORS, Mutation
     from marmot_hub.training.recipes import load_recipe
-    from marmot_hub.training.zoo import mutant_specs, train_models
+    from marmot_hub.training.zoo import mutant_specs, release_training_set, train_models
 
     recipe, mcdropout = load_recipe("mutants", preset, case), load_recipe("mcdropout", preset, case)
     wanted = {role: {m.operator for m in getattr(recipe, role) if m.parameter == AUTO} for role in ("misbehaving", "non_misbehaving")}
@@ -153,6 +153,7 @@ def search_mutants(run: Path, preset: str, evaluation, case, seed: int = 0, exec
                                                            seeds=False, mcdropout=True, dropout=mcdropout.dropout)]
         train_models(specs, preset, run, case, desc="mutant mc-dropout", executor=executor)
     file.update(mutants=results)
+    release_training_set()
     for probes in (file.probes(_search_key(op)) for op in operators):
         for probe in probes.values():
             _note_in_cards(Path(run) / "models", probe, chosen.get((probe["search"].split(":")[1], probe["value"])))

@@ -186,6 +186,14 @@ def training_set(run: Path) -> TrainingSet:
     return _training_set(str(run), tuple((str(f), f.stat().st_mtime_ns, f.stat().st_size) for f in files))
 
 
+def release_training_set() -> None:
+    """Free this process's decoded training set once a stage's trainings are done (the later
+    stages do not need it)."""
+    _training_set.cache_clear()
+
+
 def train_zoo(preset: str, run: Path, case, executor: Executor = SERIAL) -> list[dict]:
     """Train every model of the case study's preset not yet in RUN/models; returns their entries."""
-    return train_models(plan_zoo(preset, case), preset, run, case, executor=executor)
+    entries = train_models(plan_zoo(preset, case), preset, run, case, executor=executor)
+    release_training_set()
+    return entries
