@@ -39,10 +39,17 @@ def _case_study_name(name: str) -> str:
     return name
 
 
-def _run_case_study(args, run: Path):
+def _run_case_study(args, run: Path, preset: str | None = None):
+    """The run's case study; its dataset preset checked first where the command records, so that a
+    bad preset fails before the run folder is made."""
     from marmot_hub.case_studies import run_case_study
+    from marmot_hub.record import load_preset
 
-    return run_case_study(_writable_dir(run), args.case_study)
+    case = run_case_study(run, args.case_study)
+    if preset is not None:
+        load_preset(preset, case)
+    _writable_dir(run)
+    return case
 
 
 def _executor(args):
@@ -75,7 +82,7 @@ def cmd_case_studies(args):
 def cmd_record(args):
     from marmot_hub.record import load_preset, record_evaluation, record_training
 
-    case = _run_case_study(args, args.out)
+    case = _run_case_study(args, args.out, args.preset)
     if args.evaluation:
         _check_protocol(case)
     preset = load_preset(args.preset, case)
@@ -216,6 +223,12 @@ def cmd_pull(args):
     print(f"{record['repo_type']} {record['repo_id']} @ {record['revision']} -> {args.out}")
 
 
+def cmd_verify(args):
+    from marmot_hub.verify import verify
+
+    print(json.dumps(verify(args.path)))
+
+
 def cmd_import(args):
     from marmot_hub.case_studies import get_case_study
     from marmot_hub.importers import DEFAULT_CASE_STUDY, IMPORTERS
@@ -228,7 +241,7 @@ def cmd_import(args):
 def cmd_benchmark(args):
     from marmot_hub.pipeline import run_benchmark
 
-    run_benchmark(args.preset, args.out, _run_case_study(args, args.out), args.seed, _executor(args))
+    run_benchmark(args.preset, args.out, _run_case_study(args, args.out, args.preset), args.seed, _executor(args))
 
 
 def cmd_serve(args):
@@ -355,6 +368,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--revision", help="revision (or unique prefix); default: the newest")
     p.add_argument("--repo-type", choices=["dataset", "model"], help="needed only where both exist")
     p.set_defaults(func=cmd_pull)
+
+    p = sub.add_parser("verify", help="check a run, dataset, model or pulled repository (checksums, files, types); changes nothing")
+    p.add_argument("path", type=Path)
+    p.set_defaults(func=cmd_verify)
 
     p = sub.add_parser("import", help="convert a published raw recording layout into LeRobot datasets")
     p.add_argument("layout", choices=["marmot-zenodo", "udacity-ase22"])

@@ -5,6 +5,10 @@ class MarmotError(Exception):
     """A problem with the user's input, stated in one line."""
 
 
+class CorruptFile(MarmotError, ValueError):
+    """A file that is not what it claims to be (truncated, changed, wrong types); the message names it."""
+
+
 def unknown(what: str, name: object, choices) -> MarmotError:
     """One-line error for a name that is not among the valid choices."""
     return MarmotError(f"unknown {what} {name!r}; valid: {', '.join(map(str, choices))}")

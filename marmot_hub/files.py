@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 from pathlib import Path
@@ -21,3 +22,9 @@ def write_parquet_atomic(table, path: Path) -> None:
     tmp = path.with_name(f".{path.name}.tmp")
     table.to_parquet(tmp, index=False)
     os.replace(tmp, path)
+
+
+def sha256_file(path: Path) -> str:
+    """Hex sha256 of a file's bytes, read in blocks."""
+    with open(path, "rb") as f:
+        return hashlib.file_digest(f, "sha256").hexdigest()

@@ -14,12 +14,13 @@ from __future__ import annotations
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
-import draccus
+import yaml
 import numpy as np
 from tqdm import tqdm
 
 from marmot_hub.case_studies import get_case_study, remember_case_study
 from marmot_hub.datasets import EpisodeAnnotation, EpisodeWriter, completed_episodes, oob_transitions
+from marmot_hub.configs import decode_config
 from marmot_hub.errors import MarmotError
 from marmot_hub.executor import SERIAL, Executor, Task
 from marmot_hub.frontier.calibration import CalibrationConfig, calibrated_setting
@@ -96,9 +97,10 @@ def load_preset(name: str, case) -> DatasetPreset:
     """A case study's preset by name, or a YAML file by path."""
     path = case.preset_file(name)
     try:
-        preset = draccus.load(DatasetPreset, path)
-    except Exception as exc:  # draccus reports the field; keep it to one line
-        raise MarmotError(f"{path}: invalid preset: {' '.join(str(exc).split())}") from None
+        data = yaml.safe_load(Path(path).read_text())
+    except (OSError, yaml.YAMLError) as exc:
+        raise MarmotError(f"{path}: unreadable preset ({' '.join(str(exc).split())})") from None
+    preset = decode_config(DatasetPreset, data, f"{path}: invalid preset")
     _check_preset(preset, path, case.world)
     preset.calibration.check(str(path))
     return preset

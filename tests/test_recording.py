@@ -90,13 +90,14 @@ def test_resume_appends(tmp_path):
 
 
 def test_folders_committed_before_commits_listed_their_files_still_load_and_resume(tmp_path):
-    """A dataset written before checkpoints listed their parquet files: its files are read instead."""
+    """A dataset written before checkpoints listed their parquet files (and their sha256): its files
+    are read instead."""
     root = tmp_path / "ds"
     write(root, [1, 2])
     doc = json.loads((root / ANNOTATIONS).read_text())
     assert doc["checkpoint"]["files"] == sorted(f.relative_to(root).as_posix() for f in root.rglob("*.parquet")
                                                 if f.parent.parent.name in ("data", "episodes"))
-    del doc["checkpoint"]["files"]
+    del doc["checkpoint"]["files"], doc["checkpoint"]["sha256"]
     (root / ANNOTATIONS).write_text(json.dumps(doc))
     assert_matches(load_dataset(root), [make_frames(1), make_frames(2)])
     write(root, [3], resume=True)

@@ -9,6 +9,7 @@ import cv2
 import numpy as np
 
 from marmot_hub.datasets.recording import load_dataset, read_episodes
+from marmot_hub.errors import CorruptFile
 
 IMAGE_KEY = "observation.images.front"
 CAMERAS = {"image": IMAGE_KEY, "image_left": "observation.images.left", "image_right": "observation.images.right"}
@@ -27,7 +28,7 @@ def _decode(path: Path, table, shape: tuple[int, ...], rows: np.ndarray) -> dict
         for i, cell in enumerate(part.column(key).to_pylist()):
             decoded = cv2.imdecode(np.frombuffer(cell["bytes"], np.uint8), cv2.IMREAD_COLOR)
             if decoded is None or decoded.shape != images.shape[1:]:
-                raise ValueError(f"{path}: frame {int(rows[i])} of {key} does not decode to a "
+                raise CorruptFile(f"{path}: frame {int(rows[i])} of {key} does not decode to a "
                                  f"{shape[0]}x{shape[1]} RGB image")
             cv2.cvtColor(decoded, cv2.COLOR_BGR2RGB, dst=images[i])
 
@@ -68,7 +69,7 @@ def iter_episodes(path: Path):
         rows = np.flatnonzero(episode_of_row == annotation["episode_index"])
         frames = _decode(path, table, shape, rows)
         if len(rows) != annotation.get("num_frames", len(rows)) or (np.diff(frames["frame_index"]) != 1).any():
-            raise ValueError(f"{path}: episode {annotation['episode_index']}: expected {annotation.get('num_frames')} "
+            raise CorruptFile(f"{path}: episode {annotation['episode_index']}: expected {annotation.get('num_frames')} "
                              f"consecutive frames, found {len(rows)}")
         yield annotation, frames
 

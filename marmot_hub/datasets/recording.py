@@ -12,6 +12,7 @@ import contextlib
 import hashlib
 import json
 import os
+import re
 import shutil
 import tempfile
 from pathlib import Path
@@ -22,6 +23,8 @@ import datasets.utils
 import pyarrow.parquet as pq
 
 from marmot_hub.datasets.annotation import EpisodeAnnotation
+from marmot_hub.errors import CorruptFile
+from marmot_hub.files import sha256_file
 
 ANNOTATIONS = "meta/marmot_episodes.json"
 _IMAGE_THREADS = 2  # PNG-encoding threads: 1.4x faster on 2 cores; more threads or processes add nothing
@@ -40,6 +43,27 @@ def _is_dataset(root: Path) -> bool:
     return (root / "meta" / "info.json").is_file()
 
 
+# What a reader relies on in each episode's annotation: key -> accepted types (None: may be null).
+_ANNOTATION_TYPES = {"episode_index": (int,), "num_frames": (int,), "case_study": (str,), "group": (str,),
+                     "circuit": (str,), "driver": (str,), "seed": (int, None), "onset_frame": (int, None),
+                     "oob_frame": (int, None), "anomaly": (str, None), "severity": (str, int, float, None)}
+_INFO_TYPES = {"fps": (int, float), "total_episodes": (int,), "total_frames": (int,), "features": (dict,),
+               "data_path": (str,)}  # lerobot's meta/info.json
+
+
+_PARQUET = re.compile(r"(data|meta/episodes)/chunk-\d+/file-\d+\.parquet")  # where lerobot writes episodes' rows
+
+
+def _check_types(file: Path, where: str, obj: dict, types: dict) -> None:
+    """CorruptFile naming the first key of obj that is missing or of the wrong type."""
+    for key, accepted in types.items():
+        value = obj.get(key)
+        if key not in obj or (value is None and None not in accepted) or (value is not None and (
+                isinstance(value, bool) or not isinstance(value, tuple(t for t in accepted if t)))):
+            names = " or ".join("null" if t is None else t.__name__ for t in accepted)
+            raise CorruptFile(f"{file}: {where}{key!r} must be {names}, got {str(value)[:40] if key in obj else 'nothing'}")
+
+
 def _read_doc(path: Path) -> dict:
     file = Path(path) / ANNOTATIONS
     try:
@@ -47,12 +71,37 @@ def _read_doc(path: Path) -> dict:
     except FileNotFoundError:
         raise FileNotFoundError(f"{file}: no episode annotations (not a marmot_hub recording?)") from None
     except (OSError, ValueError) as e:
-        raise ValueError(f"{file}: corrupt annotations file ({e})") from None
+        raise CorruptFile(f"{file}: corrupt annotations file ({e})") from None
     eps = doc.get("episodes") if isinstance(doc, dict) else None
-    if not (isinstance(eps, list) and isinstance(doc.get("repo_id"), str)
-            and all(isinstance(e, dict) and isinstance(e.get("episode_index"), int) for e in eps)):
-        raise ValueError(f"{file}: corrupt annotations file (needs 'repo_id' and 'episodes' with 'episode_index')")
+    if not (isinstance(eps, list) and isinstance(doc.get("repo_id"), str) and all(isinstance(e, dict) for e in eps)):
+        raise CorruptFile(f"{file}: corrupt annotations file (needs 'repo_id' and a list of 'episodes')")
+    for i, episode in enumerate(eps):
+        _check_types(file, f"episode {i}: ", episode, _ANNOTATION_TYPES)
+    if [e["episode_index"] for e in eps] != list(range(len(eps))):
+        raise CorruptFile(f"{file}: episodes must be numbered 0..{len(eps) - 1} in order")
+    ckpt = doc.get("checkpoint")
+    if not isinstance(ckpt, dict):
+        raise CorruptFile(f"{file}: corrupt annotations file (no checkpoint to resume from)")
+    _check_types(file, "checkpoint: ", ckpt, {"info": (dict,), "stats": (dict, None), "tasks": (list,)})
+    files, digests = ckpt.get("files", []), ckpt.get("sha256", {})
+    if not (isinstance(files, list) and all(isinstance(f, str) and _PARQUET.fullmatch(f) for f in files)
+            and isinstance(digests, dict) and set(digests) <= set(files) and all(isinstance(v, str) for v in digests.values())):
+        raise CorruptFile(f"{file}: checkpoint 'files' must list the dataset's parquet files and 'sha256' their digests")
     return doc
+
+
+def _read_info(root: Path) -> dict:
+    file = Path(root) / "meta" / "info.json"
+    try:
+        info = json.loads(file.read_text())
+    except FileNotFoundError:
+        raise CorruptFile(f"{file}: missing (not a LeRobot dataset)") from None
+    except (OSError, ValueError) as e:
+        raise CorruptFile(f"{file}: not JSON ({e})") from None
+    if not isinstance(info, dict):
+        raise CorruptFile(f"{file}: expected a JSON object")
+    _check_types(file, "", info, _INFO_TYPES)
+    return info
 
 
 def read_episodes(path: Path) -> list[dict]:
@@ -65,16 +114,57 @@ def completed_episodes(path: Path) -> int:
     return len(_read_doc(path)["episodes"]) if _is_dataset(Path(path)) else 0
 
 
-def load_dataset(path: Path):
-    """The folder as a LeRobotDataset. A folder a crash left half-written is refused, as lerobot
-    would try to download it from the Hub instead."""
+def check_dataset(path: Path) -> dict:
+    """The folder's annotations after checking everything a reader relies on, without decoding a
+    frame: annotations and lerobot's info.json well-typed, no unfinished episode, every parquet file
+    the sha256 its commit recorded (truncation, bit flips), frame counts and frame indices of the
+    annotations within the frames. CorruptFile (one line naming the file) otherwise."""
     path = Path(path)
-    doc = _read_doc(path)
-    committed = len(doc["episodes"])
-    if _meta_state(path)["info"]["total_episodes"] != committed or _stray_files(path, doc):
-        raise ValueError(f"{path}: holds an unfinished episode (writer crashed?); "
-                         "reopen it with EpisodeWriter(..., resume=True) to repair it")
-    return _lerobot()(doc["repo_id"], root=path, video_backend="pyav")
+    doc, info = _read_doc(path), _read_info(path)
+    file = path / ANNOTATIONS
+    if info["total_episodes"] != len(doc["episodes"]) or _stray_files(path, doc):
+        raise CorruptFile(f"{path}: holds an unfinished episode (writer crashed?); "
+                          "reopen it with EpisodeWriter(..., resume=True) to repair it")
+    state, committed = _meta_state(path), doc["checkpoint"]
+    for key, name in (("info", "info.json"), ("stats", "stats.json"), ("tasks", "tasks.parquet")):
+        if state[key] != committed[key]:
+            raise CorruptFile(f"{path / 'meta' / name}: differs from the metadata {ANNOTATIONS} committed")
+    for name, digest in committed.get("sha256", {}).items():
+        if not (path / name).is_file():
+            raise CorruptFile(f"{path / name}: missing, but {ANNOTATIONS} commits an episode to it")
+        if sha256_file(path / name) != digest:
+            raise CorruptFile(f"{path / name}: not the file that was recorded (its sha256 differs from {ANNOTATIONS}'s)")
+    counts: dict[int, int] = {}
+    for data in sorted(path.glob("data/*/*.parquet")):
+        try:
+            if set(pq.read_schema(data).names) != set(info["features"]):
+                raise CorruptFile(f"{data}: its columns are not the features meta/info.json lists")
+            column = pq.read_table(data, columns=["episode_index"]).column(0).to_numpy()
+        except CorruptFile:
+            raise
+        except Exception as e:  # pyarrow names its errors by what it met: ArrowInvalid, OSError, ...
+            raise CorruptFile(f"{data}: unreadable parquet ({' '.join(str(e).split())[:120]})") from None
+        for index, count in zip(*np.unique(column, return_counts=True)):
+            counts[int(index)] = counts.get(int(index), 0) + int(count)
+    if sum(counts.values()) != info["total_frames"] or set(counts) - set(range(len(doc["episodes"]))):
+        raise CorruptFile(f"{path / 'data'}: holds {sum(counts.values())} frames of episodes {sorted(counts)[:5]}..., "
+                          f"but meta/info.json says {info['total_frames']} of {len(doc['episodes'])} episodes")
+    for e in doc["episodes"]:
+        n = e["num_frames"]
+        if counts.get(e["episode_index"], 0) != n:
+            raise CorruptFile(f"{file}: episode {e['episode_index']} annotates {n} frames, the data holds "
+                              f"{counts.get(e['episode_index'], 0)}")
+        for key in ("onset_frame", "oob_frame"):
+            if e.get(key) is not None and not 0 <= e[key] < n:
+                raise CorruptFile(f"{file}: episode {e['episode_index']}: {key} {e[key]} outside its {n} frames")
+    return doc
+
+
+def load_dataset(path: Path):
+    """The folder as a LeRobotDataset, after check_dataset. A folder a crash left half-written is
+    refused, as lerobot would try to download it from the Hub instead."""
+    doc = check_dataset(path)
+    return _lerobot()(doc["repo_id"], root=Path(path), video_backend="pyav")
 
 
 def _parquet_files(root: Path) -> list[str]:
@@ -104,18 +194,29 @@ def _stray_files(root: Path, doc: dict) -> list[Path]:
     return stray + [f for f in sorted(root.glob("data/*/*.parquet")) if f.relative_to(root).as_posix() not in keep]
 
 
+def _parquet_stats(root: Path) -> dict[str, tuple[int, int]]:
+    """(size, mtime) of every parquet file, relative path -> stat: what an episode's write changed."""
+    return {f.relative_to(root).as_posix(): (f.stat().st_size, f.stat().st_mtime_ns) for f in root.rglob("*.parquet")}
+
+
 def _meta_state(root: Path) -> dict:
     """lerobot's metadata files that every episode rewrites."""
     meta = root / "meta"
-    return {"info": json.loads((meta / "info.json").read_text()),
-            "stats": json.loads((meta / "stats.json").read_text()) if (meta / "stats.json").exists() else None,
-            "tasks": pd.read_parquet(meta / "tasks.parquet").sort_values("task_index").index.tolist()
-            if (meta / "tasks.parquet").exists() else []}
+    try:
+        return {"info": _read_info(root),
+                "stats": json.loads((meta / "stats.json").read_text()) if (meta / "stats.json").exists() else None,
+                "tasks": pd.read_parquet(meta / "tasks.parquet").sort_values("task_index").index.tolist()
+                if (meta / "tasks.parquet").exists() else []}
+    except CorruptFile:
+        raise
+    except Exception as exc:  # json's and pyarrow's errors on a damaged stats.json or tasks.parquet
+        raise CorruptFile(f"{meta}: unreadable stats.json or tasks.parquet ({' '.join(str(exc).split())[:120]})") from None
 
 
-def _checkpoint(root: Path) -> dict:
+def _checkpoint(root: Path, previous: dict | None = None, changed: set[str] = frozenset()) -> dict:
     """The metadata as of a commit, and the parquet files holding its episodes (so that a resume
-    finds a dead append's files without reading every episode's: flat cost per episode). lerobot
+    finds a dead append's files without reading every episode's: flat cost per episode) with their
+    sha256 (hashed again only where the episode's write changed them: `changed`). lerobot
     orders stats.json by iterating a set, which differs between processes, so it is rewritten
     here in feature order."""
     from lerobot.utils.io_utils import write_json
@@ -125,7 +226,9 @@ def _checkpoint(root: Path) -> dict:
         state["stats"] = {k: state["stats"][k]
                           for k in sorted(state["stats"], key=lambda k: (order.get(k, -1), k))}
         write_json(state["stats"], root / "meta" / "stats.json")
-    return {**state, "files": _parquet_files(root)}
+    files, known = _parquet_files(root), (previous or {}).get("sha256", {})
+    return {**state, "files": files,
+            "sha256": {f: known[f] if f in known and f not in changed else sha256_file(root / f) for f in files}}
 
 
 def _rollback(root: Path, doc: dict) -> None:
@@ -134,7 +237,7 @@ def _rollback(root: Path, doc: dict) -> None:
     from lerobot.utils.io_utils import write_json
     ckpt, meta = doc.get("checkpoint"), root / "meta"
     if not isinstance(ckpt, dict) or {"info", "stats", "tasks"} - set(ckpt):
-        raise ValueError(f"{root / ANNOTATIONS}: corrupt annotations file (no checkpoint to resume from)")
+        raise CorruptFile(f"{root / ANNOTATIONS}: corrupt annotations file (no checkpoint to resume from)")
     for f in [*_stray_files(root, doc), root / (ANNOTATIONS + ".tmp")]:
         f.unlink(missing_ok=True)
     shutil.rmtree(root / "images", ignore_errors=True)
@@ -150,11 +253,11 @@ def _rollback(root: Path, doc: dict) -> None:
     if "files" in ckpt:
         missing = [f for f in ckpt["files"] if not (root / f).is_file()]
         if missing:
-            raise ValueError(f"{root / missing[0]}: missing, but {ANNOTATIONS} commits an episode to it")
+            raise CorruptFile(f"{root / missing[0]}: missing, but {ANNOTATIONS} commits an episode to it")
         return
     found = sum(pq.read_metadata(f).num_rows for f in root.glob("meta/episodes/*/*.parquet"))
     if found != len(doc["episodes"]):
-        raise ValueError(f"{meta / 'episodes'}: holds {found} episodes but {ANNOTATIONS} "
+        raise CorruptFile(f"{meta / 'episodes'}: holds {found} episodes but {ANNOTATIONS} "
                          f"annotates {len(doc['episodes'])}")
 
 
@@ -285,7 +388,7 @@ class EpisodeWriter:
         digest = hashlib.sha256(f"{self.num_episodes}\0{task}".encode())
         for name in self.fields:
             digest.update(np.ascontiguousarray(frames[name]).data)
-        before = set(self.root.rglob("*.parquet"))
+        before = _parquet_stats(self.root)
         with _lerobot_tamed(digest.hexdigest()[:16]):
             ds = _lerobot().resume(self.repo_id, root=self.root, video_backend="pyav",
                                    image_writer_threads=_IMAGE_THREADS)
@@ -296,13 +399,16 @@ class EpisodeWriter:
                 datasets.utils.disable_progress_bars()  # lerobot's resume switched them back on
                 ds.save_episode()
                 ds.finalize()
-                for f in set(self.root.rglob("*.parquet")) - before:  # a resumed lerobot writes new files only
-                    _fsync(f)
+                after = _parquet_stats(self.root)
+                changed = {f for f, stat in after.items() if before.get(f) != stat}
+                for f in changed:  # a resumed lerobot writes new files only
+                    _fsync(self.root / f)
             except BaseException:
                 ds.finalize()
                 _rollback(self.root, self._doc)
                 raise
-        doc = {**self._doc, "episodes": [*self._doc["episodes"], entry], "checkpoint": _checkpoint(self.root)}
+        doc = {**self._doc, "episodes": [*self._doc["episodes"], entry],
+               "checkpoint": _checkpoint(self.root, self._doc["checkpoint"], changed)}
         _commit(self.root, doc)
         self._doc = doc
         return entry["episode_index"]

@@ -17,7 +17,7 @@ from marmot_hub.files import write_json_atomic
 SCORE_COLUMNS = ["monitor", "dataset", "episode_index", "frame_index", "score", "score_filtered"]
 
 
-def _read_table(path: Path, columns: list[str]) -> pd.DataFrame:
+def read_result_table(path: Path, columns: list[str]) -> pd.DataFrame:
     if not path.is_file():
         raise MarmotError(f"{path}: missing (run `marmot score --out {path.parent}` first)")
     try:
@@ -53,8 +53,8 @@ def evaluate_run(run: Path, monitors: list[str] = ()) -> dict:
     case = run_case_study(run)
     if monitors:
         score_run(run, list(monitors))
-    episodes = _read_table(run / "episodes.parquet", EPISODE_COLUMNS)
-    scores = _read_table(run / "scores.parquet", SCORE_COLUMNS)
+    episodes = read_result_table(run / "episodes.parquet", EPISODE_COLUMNS)
+    scores = read_result_table(run / "scores.parquet", SCORE_COLUMNS)
     cost_file = run / "cost.json"
     cost = json.loads(cost_file.read_text()) if cost_file.is_file() else {}
     ev = evaluation_of(episodes, scores, case)
@@ -75,4 +75,5 @@ def evaluate_run(run: Path, monitors: list[str] = ()) -> dict:
     return metrics
 
 
-__all__ = ["ANOMALY_GROUPS", "compute_metrics", "episodes_table", "evaluate_run", "paper_auc", "score_run"]
+__all__ = ["ANOMALY_GROUPS", "EPISODE_COLUMNS", "SCORE_COLUMNS", "compute_metrics", "episodes_table", "evaluate_run", "paper_auc", "read_result_table",
+           "score_run"]

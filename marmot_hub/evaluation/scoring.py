@@ -17,10 +17,11 @@ import numpy as np
 import pandas as pd
 from tqdm import tqdm
 
-from marmot_hub.datasets import iter_episodes, read_episodes
+from marmot_hub.datasets import check_dataset, iter_episodes, read_episodes
 from marmot_hub.errors import MarmotError
 from marmot_hub.executor import SERIAL, Executor, Task
 from marmot_hub.files import write_json_atomic, write_parquet_atomic
+from marmot_hub.models import ModelIndex
 from marmot_hub.monitors import (MONITOR_NAMES, RELATIONS, MetamorphicSuite, MonitorContext, MonitorUnavailable, ar_filter,
                                  build_monitor, checked_scores, get_mr)
 from marmot_hub.monitors.cost import online_cost
@@ -41,13 +42,11 @@ def evaluation_datasets(run: Path) -> list[Path]:
 
 
 def episodes_table(run: Path) -> pd.DataFrame:
-    """One row per evaluation episode (SPEC §7), from the datasets' own annotations."""
+    """One row per evaluation episode (SPEC §7), from the datasets' own annotations; every dataset is
+    checked first (check_dataset), so a corrupt one stops scoring and evaluation before they write."""
     rows = []
     for root in evaluation_datasets(run):
-        for a in read_episodes(root):
-            missing = [k for k in ("group", "circuit", "oob_frame", "num_frames", "seed") if k not in a]
-            if missing:
-                raise MarmotError(f"{root}: episode {a['episode_index']}: annotation lacks {', '.join(missing)}")
+        for a in check_dataset(root)["episodes"]:
             first = [] if a["oob_frame"] is None else [a["oob_frame"]]
             rows.append({"dataset": root.name, "misbehaved": a["oob_frame"] is not None,
                          **{k: a.get(k) for k in EPISODE_COLUMNS if k not in ("dataset", "misbehaved")},
@@ -136,6 +135,7 @@ def score_run(run: Path, specs: list[str] = list(MONITOR_NAMES), executor: Execu
     RUN/scores.parquet, replacing earlier scores of the same monitors. Returns the scores."""
     run = Path(run)
     episodes = episodes_table(run)
+    ModelIndex(run / "models").check()  # a model the index names but lacks fails before any work
     for spec in specs:  # a name or import that fails does so before any work
         if spec not in RELATIONS:
             build_monitor(spec, MonitorContext(run / "models"))

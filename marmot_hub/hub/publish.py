@@ -1,9 +1,11 @@
 """`marmot publish` and `marmot pull`: datasets, models (with cards) and results to and from a hub.
 
 Two backends behind the same calls: `local:PATH` (marmot_hub.hub.local.LocalHub) and `hf`
-(huggingface_hub: HfApi, snapshot_download; datasets through lerobot's own push_to_hub). What is
-uploaded is staged in a temporary folder first, so a failed publish leaves the run untouched, and
-the revision pulled is recorded in the pulled folder's `.marmot_pull.json`.
+(huggingface_hub: HfApi, snapshot_download; a dataset as lerobot's push_to_hub publishes it: its
+files without the temporary images, lerobot's card, the codebase-version tag). What is uploaded is
+staged in a temporary folder first, with the sha256 of every file (`marmot_checksums.json`), so a
+failed publish leaves the run untouched; a pull is verified against those checksums before the
+folder appears, and the revision pulled is recorded in the pulled folder's `.marmot_pull.json`.
 """
 
 from __future__ import annotations
@@ -19,8 +21,9 @@ from tqdm import tqdm
 
 from marmot_hub.errors import MarmotError
 from marmot_hub.files import write_json_atomic
-from marmot_hub.hub.cards import TAGS, dataset_card, dataset_description, driving_results, model_card, mutant_results, results_readme
-from marmot_hub.hub.local import REPO_TYPES, LocalHub
+from marmot_hub.hub.cards import dataset_card, driving_results, model_card, mutant_results, results_readme
+from marmot_hub.hub.checksums import verify_manifest, write_manifest
+from marmot_hub.hub.local import REPO_TYPES, LocalHub, check_repo_id
 from marmot_hub.models.index import ModelIndex
 
 PULL_RECORD = ".marmot_pull.json"
@@ -49,15 +52,11 @@ class HfBackend:
     def upload_folder(self, folder: Path, repo_id: str, repo_type: str, message: str = "") -> tuple[str, bool]:
         self.api.create_repo(repo_id, repo_type=repo_type, exist_ok=True)
         commit = self.api.upload_folder(folder_path=str(folder), repo_id=repo_id, repo_type=repo_type, commit_message=message or "marmot publish")
+        info = Path(folder) / "meta" / "info.json"
+        if repo_type == "dataset" and info.is_file():  # lerobot finds a dataset's revision by this tag
+            self.api.create_tag(repo_id, tag=json.loads(info.read_text())["codebase_version"], revision=commit.oid,
+                                repo_type="dataset", exist_ok=True)
         return commit.oid, True
-
-    def upload_dataset(self, root: Path, repo_id: str) -> tuple[str, bool]:
-        """lerobot's push_to_hub (files, its dataset card extended by ours, version tag)."""
-        from lerobot.datasets.lerobot_dataset import LeRobotDataset
-
-        LeRobotDataset(repo_id, root=root, video_backend="pyav").push_to_hub(
-            tags=TAGS, license="mit", dataset_description=dataset_description(root))
-        return self.api.dataset_info(repo_id).sha, True
 
     def types_of(self, repo_id: str) -> list[str]:
         return [t for t in REPO_TYPES if self.api.repo_exists(repo_id, repo_type=t)]
@@ -76,13 +75,6 @@ class LocalBackend:
 
     def upload_folder(self, folder, repo_id, repo_type, message=""):
         return self.hub.upload_folder(folder, repo_id, repo_type, message)
-
-    def upload_dataset(self, root: Path, repo_id: str):
-        with tempfile.TemporaryDirectory(prefix="marmot-publish-") as tmp:
-            stage = Path(tmp) / "repo"
-            shutil.copytree(root, stage, ignore=shutil.ignore_patterns("images", ".*"))
-            dataset_card(root, repo_id).save(stage / "README.md")
-            return self.hub.upload_folder(stage, repo_id, "dataset", f"dataset {root.name}")
 
     def types_of(self, repo_id):
         return self.hub.types_of(repo_id)
@@ -107,15 +99,24 @@ def publish_run(run: Path, to: str, namespace: str | None = None) -> list[dict]:
     if not (run / "datasets").is_dir():
         raise MarmotError(f"{run / 'datasets'}: no datasets to publish (not a run folder?)")
     index = models.entries if models.exists() else []
+    roots = sorted(p.parent.parent for p in (run / "datasets").glob("*/meta/info.json"))
+    for name in [*(r.name for r in roots), *(e["name"] for e in index), f"{run.name}-results"]:
+        check_repo_id(f"{namespace}/{name}")  # every name before anything is published
     metrics = json.loads(metrics_file.read_text()) if metrics_file.is_file() else None
     episodes = pd.read_parquet(run / "episodes.parquet") if (run / "episodes.parquet").is_file() else None
     published = []
 
-    def note(repo_type, repo_id, revision, created):
-        published.append({"repo_type": repo_type, "repo_id": repo_id, "revision": revision, "new_revision": created})
+    def upload(stage: Path, repo_id: str, repo_type: str, message: str):
+        write_manifest(stage)
+        published.append({"repo_type": repo_type, "repo_id": repo_id,
+                          **dict(zip(("revision", "new_revision"), hub.upload_folder(stage, repo_id, repo_type, message)))})
 
-    for root in tqdm(sorted(p.parent.parent for p in (run / "datasets").glob("*/meta/info.json")), desc="publish datasets", unit="dataset"):
-        note("dataset", f"{namespace}/{root.name}", *hub.upload_dataset(root, f"{namespace}/{root.name}"))
+    for root in tqdm(roots, desc="publish datasets", unit="dataset"):
+        with tempfile.TemporaryDirectory(prefix="marmot-publish-") as tmp:
+            stage = Path(tmp) / "repo"
+            shutil.copytree(root, stage, ignore=shutil.ignore_patterns("images", ".*"))
+            dataset_card(root, f"{namespace}/{root.name}").save(stage / "README.md")
+            upload(stage, f"{namespace}/{root.name}", "dataset", f"dataset {root.name}")
     prefix = f"{namespace}/"
     for entry in tqdm(index, desc="publish models", unit="model"):
         folder = run / "models" / entry["name"]
@@ -129,7 +130,7 @@ def publish_run(run: Path, to: str, namespace: str | None = None) -> list[dict]:
             shutil.copytree(folder, stage, ignore=shutil.ignore_patterns(".*"))
             model_card(folder, entry["name"], results).save(stage / "README.md")
             write_json_atomic(stage / MODEL_ENTRY, entry)
-            note("model", f"{namespace}/{entry['name']}", *hub.upload_folder(stage, f"{namespace}/{entry['name']}", "model", f"model {entry['name']}"))
+            upload(stage, f"{namespace}/{entry['name']}", "model", f"model {entry['name']}")
     if metrics:
         with tempfile.TemporaryDirectory(prefix="marmot-publish-") as tmp:
             stage = Path(tmp) / "repo"
@@ -141,7 +142,7 @@ def publish_run(run: Path, to: str, namespace: str | None = None) -> list[dict]:
                 shutil.copytree(run / "plots", stage / "plots")
             (stage / "README.md").write_text(results_readme(metrics, run.name))
             repo_id = f"{namespace}/{run.name}-results"
-            note("dataset", repo_id, *hub.upload_folder(stage, repo_id, "dataset", f"results of {run.name}"))
+            upload(stage, repo_id, "dataset", f"results of {run.name}")
     return published
 
 
@@ -149,6 +150,7 @@ def pull(repo_id: str, source: str, out: Path, revision: str | None = None, repo
     """Fetch one repository's files into out (a new folder); a model pulled into RUN/models/<name>
     joins RUN/models/index.json, so a run can be assembled from pulls."""
     kind, where = parse_target(source)
+    check_repo_id(repo_id)
     hub = backend(kind, where)
     out = Path(out)
     if out.exists() and any(out.iterdir()):
@@ -164,6 +166,11 @@ def pull(repo_id: str, source: str, out: Path, revision: str | None = None, repo
     tmp = out.with_name(f".{out.name}.pull-tmp")
     shutil.rmtree(tmp, ignore_errors=True)
     got = hub.download(repo_id, repo_type, revision, tmp)
+    try:
+        verify_manifest(tmp)
+    except MarmotError:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
     record = {"repo_id": repo_id, "repo_type": repo_type, "revision": got, "source": source}
     write_json_atomic(tmp / PULL_RECORD, record)
     if out.exists():

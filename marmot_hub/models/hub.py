@@ -15,7 +15,7 @@ import numpy as np
 import torch
 from huggingface_hub import PyTorchModelHubMixin
 from safetensors import SafetensorError
-from safetensors.torch import load_model as load_safetensors
+from safetensors.torch import load_file
 
 from marmot_hub.errors import MarmotError, unknown
 
@@ -90,9 +90,16 @@ class MarmotModel(torch.nn.Module, PyTorchModelHubMixin, library_name="marmot_hu
         model = cls(**kwargs)
         file = Path(model_id) / WEIGHTS
         try:
-            load_safetensors(model, str(file), strict=strict, device=map_location)
+            tensors = load_file(str(file), device=map_location)
+            expected = model.state_dict()
+            for name, tensor in tensors.items():  # load_state_dict would cast a wrong dtype silently
+                want = expected.get(name)
+                if want is not None and (tensor.dtype, tensor.shape) != (want.dtype, want.shape):
+                    raise RuntimeError(f"tensor {name!r} is {tensor.dtype} {tuple(tensor.shape)}, "
+                                       f"expected {want.dtype} {tuple(want.shape)}")
+            model.load_state_dict(tensors, strict=strict)
         except (SafetensorError, RuntimeError, OSError) as exc:
-            raise MarmotError(f"{file}: not loadable safetensors weights for {cls.architecture} ({' '.join(str(exc).split())[:200]})") from None
+            raise MarmotError(f"{file}: not loadable safetensors weights for {cls.config_class.architecture} ({' '.join(str(exc).split())[:200]})") from None
         return model.eval()
 
 

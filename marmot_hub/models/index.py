@@ -37,6 +37,19 @@ class ModelIndex:
             raise MarmotError(f"{self.file}: corrupt model index (expected a list of entries with a 'name')")
         return entries
 
+    def check(self) -> list[dict]:
+        """The entries, after loading each model once (config, architecture, weights' names, shapes
+        and dtypes): what a stage does before it writes anything."""
+        from marmot_hub.models.hub import load_model
+
+        for e in self.entries:
+            if not isinstance(e.get("role"), str) or not e["name"] or e["name"] in (".", "..") or "/" in e["name"]:
+                raise MarmotError(f"{self.file}: entry {e['name']!r} needs a plain folder name and a 'role'")
+            if not (self.models / e["name"]).is_dir():
+                raise MarmotError(f"{self.file}: names model {e['name']!r}, but {self.models / e['name']} is missing")
+            load_model(self.models / e["name"])
+        return self.entries
+
     def entry(self, name: str) -> dict:
         for e in self.entries:
             if e["name"] == name:

@@ -3,9 +3,9 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-import draccus
 import yaml
 
+from marmot_hub.configs import decode_config
 from marmot_hub.errors import MarmotError
 from marmot_hub.frontier.mutants import MutantSearchConfig
 from marmot_hub.models import AUTOENCODERS
@@ -75,10 +75,7 @@ def load_recipe(family: str, preset: str, case):
     if not isinstance(sections, dict) or preset not in sections:
         valid = ", ".join(sections) if isinstance(sections, dict) else "none"
         raise MarmotError(f"{path}: no section for preset {preset!r}; valid: {valid}")
-    try:
-        recipe = draccus.decode(FAMILIES[family], sections[preset] or {})
-    except Exception as exc:  # draccus names the field; keep one line
-        raise MarmotError(f"{path}: [{preset}] {' '.join(str(exc).split())}") from None
+    recipe = decode_config(FAMILIES[family], sections[preset], f"{path}: [{preset}]")
     if family == "selforacle" and set(recipe.kinds) - set(AUTOENCODERS):
         raise MarmotError(f"{path}: [{preset}] kinds: unknown {sorted(set(recipe.kinds) - set(AUTOENCODERS))}; "
                           f"valid: {', '.join(AUTOENCODERS)}")
