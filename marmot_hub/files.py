@@ -2,10 +2,14 @@
 
 from __future__ import annotations
 
+import contextlib
+import fcntl
 import hashlib
 import json
 import os
 from pathlib import Path
+
+from marmot_hub.faults import failpoint
 
 
 def write_json_atomic(path: Path, obj) -> None:
@@ -13,6 +17,7 @@ def write_json_atomic(path: Path, obj) -> None:
     path = Path(path)
     tmp = path.with_name(f".{path.name}.tmp")
     tmp.write_text(json.dumps(obj, indent=2))
+    failpoint("json-write")
     os.replace(tmp, path)
 
 
@@ -21,6 +26,7 @@ def write_parquet_atomic(table, path: Path) -> None:
     path = Path(path)
     tmp = path.with_name(f".{path.name}.tmp")
     table.to_parquet(tmp, index=False)
+    failpoint("parquet-write")
     os.replace(tmp, path)
 
 
@@ -28,3 +34,18 @@ def sha256_file(path: Path) -> str:
     """Hex sha256 of a file's bytes, read in blocks."""
     with open(path, "rb") as f:
         return hashlib.file_digest(f, "sha256").hexdigest()
+
+
+@contextlib.contextmanager
+def exclusive(lock_file: Path, busy: str | None = None):
+    """Hold an exclusive lock on lock_file across processes (released if the holder dies). Waits
+    for it, or, given `busy`, raises MarmotError(busy) at once where another process holds it."""
+    from marmot_hub.errors import MarmotError
+
+    Path(lock_file).parent.mkdir(parents=True, exist_ok=True)
+    with open(lock_file, "w") as lock:
+        try:
+            fcntl.flock(lock, fcntl.LOCK_EX | (fcntl.LOCK_NB if busy else 0))
+        except BlockingIOError:
+            raise MarmotError(busy) from None
+        yield

@@ -11,10 +11,11 @@ import json
 import time
 from pathlib import Path
 
+from marmot_hub import faults
 from marmot_hub.evaluation import evaluate_run, score_run
 from marmot_hub.evaluation.protocol import check_protocol
 from marmot_hub.executor import SERIAL, Executor
-from marmot_hub.files import write_json_atomic
+from marmot_hub.files import exclusive, write_json_atomic
 from marmot_hub.frontier.calibration import calibrate_anomalies
 from marmot_hub.frontier.mutants import search_mutants
 from marmot_hub.record import load_preset, record_evaluation, record_training
@@ -38,6 +39,11 @@ def run_benchmark(preset_name: str, out: Path, case, seed: int = 0, executor: Ex
     the executor; a stage cut off halfway resumes where it stopped."""
     check_protocol(case)
     preset = load_preset(preset_name, case)
+    with exclusive(Path(out) / ".lock", busy=f"{out}: another marmot benchmark is running on this run"):
+        return _run_stages(preset_name, preset, Path(out), case, seed, executor)
+
+
+def _run_stages(preset_name: str, preset, out: Path, case, seed: int, executor: Executor) -> dict:
     stages = {
         "record": lambda: {"datasets": [str(p) for p in record_training(preset, out, case, seed, resume=True,
                                                                          executor=executor)]},
@@ -56,7 +62,9 @@ def run_benchmark(preset_name: str, out: Path, case, seed: int = 0, executor: Ex
             summary[stage] = "cached"
             continue
         start = time.perf_counter()
+        faults.stage = stage
         info = run()
+        faults.failpoint("end")
         info["seconds"] = round(time.perf_counter() - start, 1)
         _mark(out, stage, info)
         summary[stage] = f"{info['seconds']} s"

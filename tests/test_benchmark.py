@@ -139,24 +139,6 @@ def test_evaluation_annotations_say_who_drove_and_what_happened(smoke):
             assert e["misbehaved"] == (e["oob_frame"] is not None) and e["target"] in ("misbehaving", "non_misbehaving")
 
 
-def test_an_interrupted_scoring_resumes_and_gives_the_same_outputs(smoke, tmp_path):
-    """Scores are kept per dataset once complete: a run cut off after some datasets redoes only the rest."""
-    run = _copy(smoke[0], tmp_path)
-    scores = pd.read_parquet(run / "scores.parquet")
-    parts = run / ".scores" / "-".join(sorted(MONITOR_NAMES))
-    parts.mkdir(parents=True)
-    first = sorted(scores["dataset"].unique())[0]
-    scores[scores["dataset"] == first].to_parquet(parts / f"{first}.parquet", index=False)
-    (parts / ".half-written.parquet.tmp").write_bytes(b"torn")  # what a kill during a write leaves
-    for name in ("scores.parquet", "metrics.json", ".stages/score.json", ".stages/evaluate.json"):
-        (run / name).unlink()
-    code, out, err = marmot("benchmark", "--preset", "smoke", "--out", str(run), "--threads", "1")  # as the fixture
-    assert code == 0, err
-    assert f"{'score':>12}: cached" not in out and f"{'evalrecord':>12}: cached" in out
-    pd.testing.assert_frame_equal(pd.read_parquet(run / "scores.parquet"), scores)
-    assert not parts.exists()
-
-
 def test_calibration_and_mutant_search_are_written_used_and_reported(smoke):
     run, _ = smoke
     calibration = json.loads((run / "calibration.json").read_text())
@@ -177,17 +159,3 @@ def test_calibration_and_mutant_search_are_written_used_and_reported(smoke):
         members = [e for e in index if e["operator"] == "TCL" and e["parameter"] == m["parameter"]]
         assert {e["mutant_set"] for e in members} == {m["role"]} and "Mutant search" in (run / "models" / m["models"][0] / "README.md").read_text()
     assert "## Frontier (calibration and mutant search)" in (run / "report.md").read_text() and (run / "plots" / "frontier.png").is_file()
-
-
-def test_an_interrupted_calibration_resumes_and_gives_the_same_file(smoke, tmp_path):
-    run, _ = smoke
-    copy = tmp_path / "run"
-    shutil.copytree(run, copy)
-    before = (copy / "calibration.json").read_text()
-    probes = json.loads(before)["probes"]  # as if calibration was cut off after its first probe: the rest is driven again
-    assert probes[0]["search"].startswith("anomaly:")
-    (copy / "calibration.json").write_text(json.dumps({"anomalies": [], "mutants": [], "probes": probes[:1]}))
-    for command in ("calibrate", "mutate"):
-        code, _, err = marmot(command, "--run", str(copy), "--preset", "smoke", "--threads", "1")
-        assert code == 0, err[-2000:]
-    assert json.loads((copy / "calibration.json").read_text()) == json.loads(before)

@@ -12,6 +12,7 @@ import pytest
 
 from marmot_hub.errors import MarmotError
 from marmot_hub.executor import ExecutorConfig, SerialExecutor, Task, make_executor
+from marmot_hub.faults import run_outputs
 from test_cli import marmot
 
 
@@ -123,20 +124,9 @@ def ray_smoke(cluster, tmp_path_factory):
     return run, kills
 
 
-def _outputs(run: Path) -> dict:
-    files = sorted([*run.glob("datasets/*/data/**/*.parquet"), *run.glob("datasets/*/meta/**/*.parquet"),
-                    *run.glob("datasets/*/meta/*.json"), *run.glob("models/*/model.safetensors"),
-                    run / "scores.parquet", run / "episodes.parquet", run / "calibration.json"])
-    out = {p.relative_to(run).as_posix(): p.read_bytes() for p in files}
-    metrics = json.loads((run / "metrics.json").read_text())
-    metrics.pop("cost")  # timings
-    out["metrics.json"] = metrics
-    return out
-
-
 @pytest.mark.slow
 def test_ray_smoke_benchmark_on_two_nodes_matches_serial(smoke, ray_smoke):
-    serial, ray_run = _outputs(smoke[0]), _outputs(ray_smoke[0])
+    serial, ray_run = run_outputs(smoke[0]), run_outputs(ray_smoke[0])
     assert sorted(serial) == sorted(ray_run)
     assert [name for name in serial if serial[name] != ray_run[name]] == []
 

@@ -24,6 +24,7 @@ import pyarrow.parquet as pq
 
 from marmot_hub.datasets.annotation import EpisodeAnnotation
 from marmot_hub.errors import CorruptFile
+from marmot_hub.faults import failpoint
 from marmot_hub.files import sha256_file
 
 ANNOTATIONS = "meta/marmot_episodes.json"
@@ -278,6 +279,7 @@ def _commit(root: Path, doc: dict) -> None:
     tmp = root / (ANNOTATIONS + ".tmp")
     tmp.write_text(json.dumps(doc, indent=1, default=_np_scalar))
     _fsync(tmp)
+    failpoint("episode-commit")
     os.replace(tmp, root / ANNOTATIONS)
 
 
@@ -398,6 +400,7 @@ class EpisodeWriter:
                                   "anomaly": frames["anomaly"][t:t + 1], "oob": frames["oob"][t:t + 1]})
                 datasets.utils.disable_progress_bars()  # lerobot's resume switched them back on
                 ds.save_episode()
+                failpoint("episode-write")
                 ds.finalize()
                 after = _parquet_stats(self.root)
                 changed = {f for f, stat in after.items() if before.get(f) != stat}

@@ -12,6 +12,7 @@ from marmot_hub.errors import MarmotError
 from marmot_hub.case_studies import run_case_study
 from marmot_hub.evaluation.protocol import ANOMALY_GROUPS, compute_metrics, paper_auc
 from marmot_hub.evaluation.scoring import EPISODE_COLUMNS, episodes_table, score_run
+from marmot_hub.faults import failpoint
 from marmot_hub.files import write_json_atomic
 
 SCORE_COLUMNS = ["monitor", "dataset", "episode_index", "frame_index", "score", "score_filtered"]
@@ -71,6 +72,7 @@ def evaluate_run(run: Path, monitors: list[str] = ()) -> dict:
         plots.append(frontier_curves(calibration, plots_dir))
     tmp = run / ".report.md.tmp"
     tmp.write_text(render_report(metrics, plots, run, case, calibration))
+    failpoint("report-write")
     tmp.replace(run / "report.md")
     return metrics
 

@@ -13,6 +13,7 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
 from marmot_hub.evaluation.protocol import Evaluation, paper_curves  # noqa: E402
+from marmot_hub.faults import failpoint  # noqa: E402
 
 GROUP_TITLES = {"external_filter": "external filter anomalies", "external_environmental": "environmental anomalies",
                 "internal": "internal anomalies (mutants)"}
@@ -23,6 +24,7 @@ def _save(fig, path: Path) -> Path:
     tmp = path.with_name(f".{path.stem}.tmp.png")
     fig.savefig(tmp, dpi=110)
     plt.close(fig)
+    failpoint("plot-write")
     tmp.replace(path)
     return path
 

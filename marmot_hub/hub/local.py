@@ -15,8 +15,6 @@ A revision is checked against its name before it is handed out.
 
 from __future__ import annotations
 
-import contextlib
-import fcntl
 import hashlib
 import json
 import os
@@ -26,7 +24,7 @@ import time
 from pathlib import Path
 
 from marmot_hub.errors import CorruptFile, MarmotError
-from marmot_hub.files import write_json_atomic
+from marmot_hub.files import exclusive, write_json_atomic
 
 REPO_TYPES = ("dataset", "model")
 NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]{0,95}")  # the Hugging Face Hub's rule for each part of a repo id
@@ -64,14 +62,6 @@ class LocalHub:
         file = self.repo(repo_id, repo_type) / "history.json"
         return json.loads(file.read_text()) if file.is_file() else []
 
-    @contextlib.contextmanager
-    def _locked(self, repo: Path):
-        """One publisher at a time per repository, across processes (released if the holder dies)."""
-        repo.mkdir(parents=True, exist_ok=True)
-        with open(repo / ".lock", "w") as lock:
-            fcntl.flock(lock, fcntl.LOCK_EX)
-            yield
-
     def _current(self, repo: Path) -> str | None:
         ref = repo / "refs" / "main"
         return ref.read_text().strip() if ref.is_file() else None
@@ -80,7 +70,7 @@ class LocalHub:
         """Publish folder's files as the repository's newest revision; (revision, created)."""
         repo = self.repo(repo_id, repo_type)
         revision = folder_digest(folder)[:16]
-        with self._locked(repo):
+        with exclusive(repo / ".lock"):  # one publisher at a time per repository
             if self._current(repo) == revision:
                 return revision, False
             target = repo / "revisions" / revision

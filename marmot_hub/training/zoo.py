@@ -20,6 +20,7 @@ from tqdm import tqdm
 from marmot_hub.datasets import dataset_fingerprint, read_frames
 from marmot_hub.errors import MarmotError
 from marmot_hub.executor import SERIAL, Executor, Task
+from marmot_hub.faults import failpoint
 from marmot_hub.models import ModelIndex, build_model
 from marmot_hub.training.augment import driving_augment, selforacle_augment
 from marmot_hub.training.cards import write_card
@@ -171,6 +172,7 @@ def train_into_folder(spec: ModelSpec, preset: str, run: str, case_name: str) ->
     tmp = Path(run) / "models" / f".tmp-{spec.name}"
     shutil.rmtree(tmp, ignore_errors=True)
     model.save_pretrained(tmp)
+    failpoint("model-save")
     write_card(tmp, spec, result, preset, data.sources, get_case_study(case_name))
     return spec.index_entry(result)
 
