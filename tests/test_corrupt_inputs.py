@@ -86,7 +86,7 @@ CASES = {  # name: (corrupt(run) -> None, command, what the one line says)
                              SCORE, "info.json: 'total_frames' must be int, got many"),
     "info.json missing key": (lambda r: edit_json(r / "datasets" / DATASET / "meta" / "info.json", lambda o: o.pop("features")),
                               SCORE, "info.json: 'features' must be dict, got nothing"),
-    "info.json not json": (lambda r: replace(r / "datasets" / DATASET / "meta" / "info.json", b"{\"fps\": 1"), SCORE, "info.json: not JSON"),
+    "info.json not json": (lambda r: replace(r / "datasets" / DATASET / "meta" / "info.json", b"{\"fps\": 1"), SCORE, "info.json: corrupt metadata"),
     "annotations wrong type": (lambda r: edit_json(annotations(r), lambda o: o["episodes"][0].update(num_frames="ten")),
                                SCORE, "marmot_episodes.json: episode 0: 'num_frames' must be int, got ten"),
     "annotations missing key": (lambda r: edit_json(annotations(r), lambda o: o["episodes"][0].pop("group")),

@@ -65,14 +65,19 @@ def _check_types(file: Path, where: str, obj: dict, types: dict) -> None:
             raise CorruptFile(f"{file}: {where}{key!r} must be {names}, got {str(value)[:40] if key in obj else 'nothing'}")
 
 
+def _read_json(file: Path, what: str, missing: Exception):
+    """A JSON file's content; `missing` raised where it is absent, CorruptFile where unreadable."""
+    try:
+        return json.loads(file.read_text())
+    except FileNotFoundError:
+        raise missing from None
+    except (OSError, ValueError) as e:
+        raise CorruptFile(f"{file}: corrupt {what} ({e})") from None
+
+
 def _read_doc(path: Path) -> dict:
     file = Path(path) / ANNOTATIONS
-    try:
-        doc = json.loads(file.read_text())
-    except FileNotFoundError:
-        raise FileNotFoundError(f"{file}: no episode annotations (not a marmot_hub recording?)") from None
-    except (OSError, ValueError) as e:
-        raise CorruptFile(f"{file}: corrupt annotations file ({e})") from None
+    doc = _read_json(file, "annotations file", FileNotFoundError(f"{file}: no episode annotations (not a marmot_hub recording?)"))
     eps = doc.get("episodes") if isinstance(doc, dict) else None
     if not (isinstance(eps, list) and isinstance(doc.get("repo_id"), str) and all(isinstance(e, dict) for e in eps)):
         raise CorruptFile(f"{file}: corrupt annotations file (needs 'repo_id' and a list of 'episodes')")
@@ -93,12 +98,7 @@ def _read_doc(path: Path) -> dict:
 
 def _read_info(root: Path) -> dict:
     file = Path(root) / "meta" / "info.json"
-    try:
-        info = json.loads(file.read_text())
-    except FileNotFoundError:
-        raise CorruptFile(f"{file}: missing (not a LeRobot dataset)") from None
-    except (OSError, ValueError) as e:
-        raise CorruptFile(f"{file}: not JSON ({e})") from None
+    info = _read_json(file, "metadata", CorruptFile(f"{file}: missing (not a LeRobot dataset)"))
     if not isinstance(info, dict):
         raise CorruptFile(f"{file}: expected a JSON object")
     _check_types(file, "", info, _INFO_TYPES)
