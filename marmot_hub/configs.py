@@ -9,7 +9,7 @@ import typing
 
 import draccus
 
-from marmot_hub.errors import MarmotError
+from marmot_hub.errors import MarmotError, one_line
 
 
 def _type_error(value, hint, at: str) -> str | None:
@@ -56,7 +56,7 @@ def decode_config(cls, data, where: str):
     try:
         config = draccus.decode(cls, data if data is not None else {})
     except Exception as exc:  # draccus names the field; keep one line
-        raise MarmotError(f"{where}: {' '.join(str(exc).split())}") from None
+        raise MarmotError(f"{where}: {one_line(exc)}") from None
     problem = check_types(config)
     if problem:
         raise MarmotError(f"{where}: {problem}")

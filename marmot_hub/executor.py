@@ -23,7 +23,7 @@ from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import Callable, Iterable, Iterator
 
-from marmot_hub.errors import MarmotError
+from marmot_hub.errors import MarmotError, one_line
 
 EXECUTORS = ("serial", "ray")
 
@@ -136,7 +136,7 @@ class RayExecutor(Executor):
                 except RayTaskError as exc:
                     raise _failed(task, exc.cause if exc.cause is not None else exc) from None
                 except ray.exceptions.RayError as exc:  # lost more often than `retries`
-                    raise MarmotError(f"task {task.key}: {type(exc).__name__}: {' '.join(str(exc).split())[:300]}") from None
+                    raise MarmotError(f"task {task.key}: {type(exc).__name__}: {one_line(exc, 300)}") from None
                 yield result
         finally:
             for _, ref in pending:

@@ -21,7 +21,7 @@ from tqdm import tqdm
 from marmot_hub.case_studies import get_case_study, remember_case_study
 from marmot_hub.datasets import EpisodeAnnotation, EpisodeWriter, completed_episodes, oob_transitions
 from marmot_hub.configs import decode_config
-from marmot_hub.errors import MarmotError
+from marmot_hub.errors import MarmotError, one_line
 from marmot_hub.executor import SERIAL, Executor, Task
 from marmot_hub.frontier.calibration import CalibrationConfig, calibrated_setting
 from marmot_hub.frontier.probes import CalibrationFile
@@ -99,7 +99,7 @@ def load_preset(name: str, case) -> DatasetPreset:
     try:
         data = yaml.safe_load(Path(path).read_text())
     except (OSError, yaml.YAMLError) as exc:
-        raise MarmotError(f"{path}: unreadable preset ({' '.join(str(exc).split())})") from None
+        raise MarmotError(f"{path}: unreadable preset ({one_line(exc)})") from None
     preset = decode_config(DatasetPreset, data, f"{path}: invalid preset")
     _check_preset(preset, path, case.world)
     preset.calibration.check(str(path))

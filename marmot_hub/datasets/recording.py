@@ -23,7 +23,7 @@ import datasets.utils
 import pyarrow.parquet as pq
 
 from marmot_hub.datasets.annotation import EpisodeAnnotation
-from marmot_hub.errors import CorruptFile
+from marmot_hub.errors import CorruptFile, one_line
 from marmot_hub.faults import failpoint
 from marmot_hub.files import sha256_file
 
@@ -144,7 +144,7 @@ def check_dataset(path: Path) -> dict:
         except CorruptFile:
             raise
         except Exception as e:  # pyarrow names its errors by what it met: ArrowInvalid, OSError, ...
-            raise CorruptFile(f"{data}: unreadable parquet ({' '.join(str(e).split())[:120]})") from None
+            raise CorruptFile(f"{data}: unreadable parquet ({one_line(e)})") from None
         for index, count in zip(*np.unique(column, return_counts=True)):
             counts[int(index)] = counts.get(int(index), 0) + int(count)
     if sum(counts.values()) != info["total_frames"] or set(counts) - set(range(len(doc["episodes"]))):
@@ -211,7 +211,7 @@ def _meta_state(root: Path) -> dict:
     except CorruptFile:
         raise
     except Exception as exc:  # json's and pyarrow's errors on a damaged stats.json or tasks.parquet
-        raise CorruptFile(f"{meta}: unreadable stats.json or tasks.parquet ({' '.join(str(exc).split())[:120]})") from None
+        raise CorruptFile(f"{meta}: unreadable stats.json or tasks.parquet ({one_line(exc)})") from None
 
 
 def _checkpoint(root: Path, previous: dict | None = None, changed: set[str] = frozenset()) -> dict:

@@ -35,7 +35,7 @@ def check_repo_id(repo_id: object) -> str:
     """NAMESPACE/NAME with plain parts (no separators, `..`, NUL, at most 96 characters each)."""
     parts = repo_id.split("/") if isinstance(repo_id, str) else []
     if len(parts) != 2 or not all(NAME.fullmatch(p) and ".." not in p for p in parts):
-        raise MarmotError(f"repo id {str(repo_id)[:120]!r}: expected NAMESPACE/NAME, each part letters, digits, "
+        raise MarmotError(f"repo id {str(repo_id)[:100]!r}: expected NAMESPACE/NAME, each part letters, digits, "
                           "'-', '_' or '.' (no '..'), at most 96 characters")
     return repo_id
 

@@ -17,7 +17,7 @@ from huggingface_hub import PyTorchModelHubMixin
 from safetensors import SafetensorError
 from safetensors.torch import load_file
 
-from marmot_hub.errors import MarmotError, unknown
+from marmot_hub.errors import MarmotError, one_line, unknown
 
 WEIGHTS = "model.safetensors"
 
@@ -99,7 +99,7 @@ class MarmotModel(torch.nn.Module, PyTorchModelHubMixin, library_name="marmot_hu
                                        f"expected {want.dtype} {tuple(want.shape)}")
             model.load_state_dict(tensors, strict=strict)
         except (SafetensorError, RuntimeError, OSError) as exc:
-            raise MarmotError(f"{file}: not loadable safetensors weights for {cls.config_class.architecture} ({' '.join(str(exc).split())[:200]})") from None
+            raise MarmotError(f"{file}: not loadable safetensors weights for {cls.config_class.architecture} ({one_line(exc)})") from None
         return model.eval()
 
 

@@ -6,7 +6,7 @@ from dataclasses import dataclass, field
 import yaml
 
 from marmot_hub.configs import decode_config
-from marmot_hub.errors import MarmotError
+from marmot_hub.errors import MarmotError, one_line
 from marmot_hub.frontier.mutants import MutantSearchConfig
 from marmot_hub.models import AUTOENCODERS
 from marmot_hub.training.mutations import Mutation
@@ -71,7 +71,7 @@ def load_recipe(family: str, preset: str, case):
     try:
         sections = yaml.safe_load(path.read_text())
     except (OSError, yaml.YAMLError) as exc:
-        raise MarmotError(f"{path}: unreadable recipe ({' '.join(str(exc).split())})") from None
+        raise MarmotError(f"{path}: unreadable recipe ({one_line(exc)})") from None
     if not isinstance(sections, dict) or preset not in sections:
         valid = ", ".join(sections) if isinstance(sections, dict) else "none"
         raise MarmotError(f"{path}: no section for preset {preset!r}; valid: {valid}")
