@@ -84,35 +84,44 @@ def _benchmark(args: list[str], env: dict, timeout: float | None = None) -> tupl
     return proc.returncode, time.perf_counter() - start, fired[0] if fired else None
 
 
-def crash_test(preset: str, out: Path, reference: Path | None = None, seed: int = 0, case_study: str = "leorover",
-               per_stage: int = 2, timer_kills: int = 2, extra: tuple[str, ...] = ()) -> dict:
-    """Kill `marmot benchmark --preset PRESET --out OUT` with SIGKILL at `per_stage` seeded failpoints
-    of every stage and at `timer_kills` seeded random times, re-running it after each kill, then
-    once to the end; compare its outputs with `reference` (an uninterrupted run of the same command,
-    made first where none is given). Returns the kills and the outputs that differ."""
-    out, rng = Path(out), np.random.default_rng(seed)
-    args = ["--case-study", case_study, "--preset", preset, "--seed", "0", *extra]
-    if reference is None:
-        reference = out.with_name(out.name + "-reference")
-        _benchmark([*args, "--out", str(reference)], dict(os.environ))
-    schedule = []
+def kill_and_resume(args: list[str], out: Path, seed: int = 0, per_stage: int = 2, timer_kills: int = 2) -> list[dict]:
+    """Run `marmot benchmark ARGS --out OUT` again and again, killing it with SIGKILL at `per_stage`
+    seeded failpoints of every stage and at `timer_kills` seeded random times (in the score stage,
+    the longest); returns where each run was aimed and where it died. The run is left for one
+    more, uninterrupted, invocation to finish."""
+    rng, schedule, kills = np.random.default_rng(seed), [], []
     for name in STAGES:
-        if name == "score":  # the longest stage: killed at random times too, then at its writes
+        if name == "score":
             schedule += [("timer", round(float(rng.uniform(5, 30)), 1)) for _ in range(timer_kills)]
         schedule += [(f"{name}/{point}", int(rng.integers(1, 3))) for point in rng.choice(POINTS[name], size=per_stage)]
-    kills = []
     for where, when in schedule:
         env = dict(os.environ)
         if where != "timer":
             env[KILL_AT] = f"{where}:{when}"
         code, seconds, fired = _benchmark([*args, "--out", str(out)], env, timeout=when if where == "timer" else None)
         kills.append({"aimed_at": f"{where}:{when}", "died_at": fired or ("timer" if code else None), "seconds": round(seconds, 1)})
+    return kills
+
+
+def stages_killed(kills: list[dict]) -> list[str]:
+    """The stages in which a failpoint killed the benchmark."""
+    return sorted({k["died_at"].split("/")[0] for k in kills if k["died_at"] not in (None, "timer")})
+
+
+def crash_test(preset: str, out: Path, reference: Path | None = None, seed: int = 0, case_study: str = "leorover",
+               per_stage: int = 2, timer_kills: int = 2) -> dict:
+    """kill_and_resume on `marmot benchmark --preset PRESET --out OUT`, then one run to the end, and
+    its outputs compared with `reference` (an uninterrupted run of the same command, made first
+    where none is given): the kills and the outputs that differ."""
+    out, args = Path(out), ["--case-study", case_study, "--preset", preset, "--seed", "0"]
+    if reference is None:
+        reference = out.with_name(out.name + "-reference")
+        _benchmark([*args, "--out", str(reference)], dict(os.environ))
+    kills = kill_and_resume(args, out, seed, per_stage, timer_kills)
     _benchmark([*args, "--out", str(out)], dict(os.environ))
     got, want = run_outputs(out), run_outputs(reference)
-    differ = sorted(name for name in set(got) | set(want) if got.get(name) != want.get(name))
-    return {"kills": kills, "killed": sum(k["died_at"] is not None for k in kills),
-            "stages_killed": sorted({k["died_at"].split("/")[0] for k in kills if k["died_at"] not in (None, "timer")}),
-            "differ": differ}
+    return {"kills": kills, "killed": sum(k["died_at"] is not None for k in kills), "stages_killed": stages_killed(kills),
+            "differ": sorted(name for name in set(got) | set(want) if got.get(name) != want.get(name))}
 
 
 def main(argv=None) -> int:

@@ -126,6 +126,8 @@ def ray_smoke(cluster, tmp_path_factory):
 
 @pytest.mark.slow
 def test_ray_smoke_benchmark_on_two_nodes_matches_serial(smoke, ray_smoke):
+    """The serial run was killed 16 times and resumed (test_crash); the Ray run was not: the same
+    outputs show both that the schedule and that the crashes change nothing."""
     serial, ray_run = run_outputs(smoke[0]), run_outputs(ray_smoke[0])
     assert sorted(serial) == sorted(ray_run)
     assert [name for name in serial if serial[name] != ray_run[name]] == []
