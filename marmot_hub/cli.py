@@ -206,6 +206,34 @@ def cmd_evaluate(args):
     print(f"{len(metrics['thresholds'])} monitors evaluated: {args.run / 'metrics.json'}, {args.run / 'report.md'}")
 
 
+def cmd_supervise(args):
+    from marmot_hub.case_studies import run_case_study
+    from marmot_hub.evaluation import evaluate_run
+    from marmot_hub.monitors import MONITOR_NAMES
+    from marmot_hub.supervision import ACTIONS, SCALES, SupervisionConfig, supervise_run
+
+    if not args.run.is_dir():
+        raise MarmotError(f"{args.run}: no such run folder")
+    _check_protocol(run_case_study(args.run))
+    config = SupervisionConfig(args.monitor or list(MONITOR_NAMES), args.action or list(ACTIONS), args.latency,
+                               tuple(args.scales or SCALES))
+    result = supervise_run(args.run, config, _executor(args))
+    evaluate_run(args.run)
+    redriven = sum(d["redriven"] for d in result["drives"])
+    print(f"{len(result['drives'])} supervised drives ({redriven} driven again): {args.run / 'supervision.json'}, "
+          f"{args.run / 'report.md'}")
+
+
+def _scales(text: str) -> list[float]:
+    try:
+        scales = [float(v) for v in text.split(",")]
+    except ValueError:
+        scales = []
+    if not scales or min(scales) <= 0:
+        raise argparse.ArgumentTypeError(f"expected comma-separated positive multiples of the threshold, got {text!r}")
+    return scales
+
+
 def cmd_publish(args):
     from marmot_hub.hub import publish_run
 
@@ -354,6 +382,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--monitor", action="append", default=[], metavar="MODULE:FACTORY",
                    help="also score and evaluate a user monitor (repeatable)")
     p.set_defaults(func=cmd_evaluate)
+
+    p = sub.add_parser("supervise", help="drive every evaluation scenario again with a monitor in the loop and a safety "
+                                         "action on its alarms (into RUN/supervision.json and report.md)")
+    p.add_argument("--run", required=True, type=Path, help="a scored and evaluated run folder")
+    p.add_argument("--monitor", action="append", default=[], metavar="NAME",
+                   help="monitor in the loop (repeatable; a name or module:factory evaluated in the run; default: every built-in)")
+    p.add_argument("--action", action="append", metavar="NAME",
+                   help="safety action on alarm: slow, stop or handover (repeatable; default: every registered action)")
+    p.add_argument("--latency", type=int, metavar="FRAMES", help="frames from alarm to effect (default: 0.2 s of frames)")
+    p.add_argument("--scales", type=_scales, metavar="S,S,...",
+                   help="thresholds swept, as multiples of the run's (default 0.5,0.75,1,1.5,2)")
+    executor_options(p)
+    p.set_defaults(func=cmd_supervise)
 
     p = sub.add_parser("publish", help="publish a run's datasets, models (with cards) and results to a hub")
     p.add_argument("--run", required=True, type=Path, help="run folder")

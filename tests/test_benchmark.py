@@ -97,9 +97,11 @@ def _copy(run: Path, tmp_path: Path) -> Path:
     return copy
 
 
-def test_a_user_monitor_is_scored_and_reported_beside_the_built_in_ones(smoke, tmp_path):
+def test_a_user_monitor_is_scored_reported_and_supervises_beside_the_built_in_ones(smoke, tmp_path):
     run = _copy(smoke[0], tmp_path)
     before = pd.read_parquet(run / "scores.parquet")
+    code, _, err = marmot("supervise", "--run", str(run), "--monitor", "tape_monitor:build", cwd=TESTS)
+    assert code == 2 and "no threshold" in error_line(err) and not (run / "supervision.json").exists()
     code, out, err = marmot("evaluate", "--run", str(run), "--monitor", "tape_monitor:build", cwd=TESTS)
     assert code == 0, err
     after = pd.read_parquet(run / "scores.parquet")
@@ -108,6 +110,20 @@ def test_a_user_monitor_is_scored_and_reported_beside_the_built_in_ones(smoke, t
     metrics = json.loads((run / "metrics.json").read_text())
     assert "TapeCoverage" in metrics["thresholds"] and "| TapeCoverage |" in (run / "report.md").read_text()
     assert not any(run.glob("datasets/*/meta/*.tmp"))
+
+    code, out, err = marmot("supervise", "--run", str(run), "--monitor", "MR2", "--monitor", "tape_monitor:build",
+                            "--action", "stop", "--action", "slow", "--scales", "1,2", "--threads", "1", cwd=TESTS)
+    assert code == 0, err
+    result = json.loads((run / "supervision.json").read_text())
+    assert {(d["monitor"], d["action"], d["scale"]) for d in result["drives"]} == {
+        (m, a, s) for m in ("MR2", "TapeCoverage") for a in ("stop", "slow") for s in (1.0, 2.0)}
+    pooled = [r for r in result["results"] if r["circuit"] == "all" and r["group"] == "all"]
+    assert len(pooled) == 8 and all(r["prevented"] + r["still_failing"] == r["failures"] > 0 for r in pooled)
+    report = (run / "report.md").read_text()
+    assert "## Supervision (closed loop)" in report and "| TapeCoverage | stop |" in report
+    assert "plots/supervision_stop_latency2.png" in report and (run / "plots" / "supervision_slow_latency2.png").is_file()
+    code, _, err = marmot("supervise", "--run", str(run), "--action", "brake", cwd=TESTS)
+    assert code == 2 and "unknown safety action 'brake'" in error_line(err)
 
 
 @pytest.mark.parametrize("monitor, needle", [

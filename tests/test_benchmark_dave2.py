@@ -2,6 +2,8 @@
 closed-loop recordings of the road world, weather and ThirdEye's mutants, and the paper's tables."""
 
 import json
+import os
+import shutil
 
 import numpy as np
 import pandas as pd
@@ -108,3 +110,20 @@ def test_annotations_record_every_oob_episode(dave2_smoke):
     for root in sorted((run / "datasets").glob("internal-*")):
         for a in read_episodes(root):
             assert a["driver"].startswith("mutant-") and len(a["recovery_frames"]) >= len(a["oob_frames"]) - 1
+
+
+def test_supervise_drives_the_road_world_again(dave2_smoke, tmp_path):
+    run = tmp_path / "run"
+    shutil.copytree(dave2_smoke[0], run, copy_function=os.link)  # every file supervise writes is replaced, never edited
+    code, _, err = marmot("supervise", "--run", str(run), "--monitor", "MR1", "--action", "handover", "--action", "stop",
+                          "--scales", "0.5,1")
+    assert code == 0, err
+    result = json.loads((run / "supervision.json").read_text())
+    drives = pd.DataFrame(result["drives"])
+    assert set(drives["action"]) == {"handover", "stop"} and "nominal" in set(drives["group"])
+    assert drives["redriven"].any() and (drives.loc[~drives["redriven"], "interventions"] == 0).all()
+    stops = drives[(drives["action"] == "stop") & drives["redriven"]]
+    assert (stops["stopped"] | stops["oob"]).all()  # every stop that took effect ended the drive, unless the car left the road first
+    for r in result["results"]:
+        assert r["prevented"] + r["still_failing"] == r["failures"]
+    assert "## Supervision (closed loop)" in (run / "report.md").read_text()

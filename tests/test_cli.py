@@ -111,6 +111,8 @@ def test_drive_expert_json():
     (["calibrate", "--run", "{tmp}/empty", "--preset", "smoke"], "no model index"),
     (["mutate", "--run", "{tmp}/empty", "--preset", "smoke"], "no model index"),
     (["record", "--preset", "{tmp}/badcal.yaml", "--out", "{tmp}/w"], "calibration.placements: unknown ['bend']"),
+    (["supervise", "--run", "{tmp}/no-run"], "no such run folder"),
+    (["supervise", "--run", "{tmp}", "--scales", "0,1"], "expected comma-separated positive multiples"),
 ])
 def test_bad_input_exits_2_with_one_line(tmp_path, args, needle):
     (tmp_path / "bad.yaml").write_text("training:\n  circuits: [moon]\n")

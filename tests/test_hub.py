@@ -4,11 +4,20 @@ import json
 import os
 import shutil
 
+import pandas as pd
 import pytest
 import yaml
 from huggingface_hub import DatasetCard, ModelCard
 
+from marmot_hub.case_studies import get_case_study
+from marmot_hub.evaluation import compute_metrics, episodes_table
+from marmot_hub.evaluation.scoring import score_dataset
+from marmot_hub.executor import torch_threads
+from marmot_hub.faults import run_outputs
+from marmot_hub.monitors import MONITOR_NAMES
 from test_cli import error_line, marmot
+
+LEOROVER = get_case_study("leorover")
 
 pytestmark = pytest.mark.slow
 
@@ -40,12 +49,19 @@ def test_round_trip_gives_the_same_metrics(published, tmp_path):
     assert ds.num_episodes >= 1
     LeoRoverNet.from_pretrained(copy / "models" / "leorover-dnn")
     assert json.loads((copy / "models" / "leorover-dnn" / ".marmot_pull.json").read_text())["revision"]
-    for args in (["score", "--out", str(copy), "--threads", "1"], ["evaluate", "--run", str(copy)]):  # as the smoke run
-        code, _, err = marmot(*args)
-        assert code == 0, err
-    original, pulled = (json.loads((r / "metrics.json").read_text()) for r in (run, copy))
-    assert original.pop("cost") and pulled.pop("cost")  # cost is re-measured on every scoring
-    assert pulled == original
+    for name, data in run_outputs(run).items():  # every dataset and model file as published
+        if name.startswith(("datasets/", "models/")) and isinstance(data, bytes):
+            assert (copy / name).read_bytes() == data, name
+    scores = pd.read_parquet(run / "scores.parquet")
+    for name in ("nominal-circuit-2", "internal-circuit-1"):  # the original model's drives and the mutants'
+        with torch_threads(1):  # as the smoke run was scored
+            table, _ = score_dataset(copy / "datasets" / name, list(MONITOR_NAMES), copy / "models")
+        expected = scores[scores["dataset"] == name].sort_values(["monitor", "episode_index", "frame_index"])
+        pd.testing.assert_frame_equal(table.sort_values(["monitor", "episode_index", "frame_index"]).reset_index(drop=True),
+                                      expected.reset_index(drop=True))
+    original = json.loads((run / "metrics.json").read_text())
+    pulled = compute_metrics(episodes_table(copy), scores, LEOROVER, json.loads((run / "cost.json").read_text()))
+    assert json.loads(json.dumps(pulled).replace("NaN", "null")) == original
 
 
 def test_cards_parse_and_carry_the_results(published):

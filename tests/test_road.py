@@ -127,6 +127,8 @@ def test_drive_loop_throttle_is_thirdeyes():
     car = CarConfig()
     assert car.throttle(0.1, 20.0) == pytest.approx(1 - 0.01 - (20 / 35) ** 2)
     assert car.throttle(0.0, 36.0) == pytest.approx(1 - (36 / 10) ** 2)  # over MAX_SPEED: limit MIN_SPEED
+    assert car.throttle(0.0, 20.0, 0.5) == pytest.approx(1 - (20 / 5) ** 2)  # a supervisor's cap scales both limits
+    assert car.throttle(0.3, 20.0, 0.0) == -1.0
 
 
 # ThirdEye's Keras Dave-2 (tsigalko18/ase22 utils_models.py, create_dave2_model without dropout) on

@@ -74,6 +74,15 @@ def iter_episodes(path: Path):
         yield annotation, frames
 
 
+def episode_commands(path: Path) -> dict[int, dict[str, np.ndarray]]:
+    """Every episode's recorded `action` and `observation.state` (no image decoded), by episode index."""
+    table, _ = _table(path)
+    columns = {name: np.asarray(table.column(key).to_pylist(), np.float32).reshape(table.num_rows, -1)
+               for name, key in (("action", "action"), ("state", "observation.state"))}
+    episode_of_row = np.asarray(table.column("episode_index").to_pylist(), np.int64)
+    return {int(i): {name: column[episode_of_row == i] for name, column in columns.items()} for i in np.unique(episode_of_row)}
+
+
 def dataset_fingerprint(path: Path) -> str:
     """sha256 of a dataset's data files: the revision a model was trained on, for its card."""
     digest = hashlib.sha256()

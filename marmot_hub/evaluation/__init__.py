@@ -45,7 +45,8 @@ def _finite(obj):
 def evaluate_run(run: Path, monitors: list[str] = ()) -> dict:
     """metrics.json, plots and report.md of a scored run; `monitors` (module:factory) are scored
     first on the run's existing episodes and evaluated beside the others."""
-    from marmot_hub.evaluation.plots import cost_bars, frontier_curves, nominal_distributions, reaction_curves, roc_pr_curves
+    from marmot_hub.evaluation.plots import (cost_bars, frontier_curves, nominal_distributions, reaction_curves, roc_pr_curves,
+                                             supervision_frontiers)
     from marmot_hub.frontier.probes import CalibrationFile
     from marmot_hub.evaluation.protocol import evaluation_of, metrics_of
     from marmot_hub.evaluation.report import render_report
@@ -70,8 +71,12 @@ def evaluate_run(run: Path, monitors: list[str] = ()) -> dict:
     calibration = CalibrationFile(run).read() if CalibrationFile(run).path.is_file() else None
     if calibration and calibration["probes"]:
         plots.append(frontier_curves(calibration, plots_dir))
+    supervision_file = run / "supervision.json"  # `marmot supervise`'s results, where it ran
+    supervision = json.loads(supervision_file.read_text()) if supervision_file.is_file() else None
+    if supervision:
+        plots += supervision_frontiers(supervision, plots_dir)
     tmp = run / ".report.md.tmp"
-    tmp.write_text(render_report(metrics, plots, run, case, calibration))
+    tmp.write_text(render_report(metrics, plots, run, case, calibration, supervision))
     failpoint("report-write")
     tmp.replace(run / "report.md")
     return metrics

@@ -140,6 +140,30 @@ def frontier_curves(calibration: dict, out: Path) -> Path:
     return _save(fig, out / "frontier.png")
 
 
+def supervision_frontiers(supervision: dict, out: Path) -> list[Path]:
+    """Safety against availability, one figure per (action, latency): the rate of failures
+    prevented (all circuits and groups) against the interventions per nominal lap, a line per
+    monitor over the swept thresholds (the run's threshold circled)."""
+    results = pd.DataFrame(supervision["results"])
+    pooled = results[(results["circuit"] == "all")]
+    paths, colors = [], _colors(sorted(pooled["monitor"].unique()))
+    for (action, latency), rows in pooled.groupby(["action", "latency"]):
+        fig, ax = plt.subplots(figsize=(6.5, 4.5))
+        for monitor, r in rows.groupby("monitor"):
+            safety = r[r["group"] == "all"].set_index("scale")["prevented_rate"].astype(float)
+            availability = r[r["group"] == "nominal"].set_index("scale")["interventions_per_lap"].astype(float)
+            points = pd.concat([availability.rename("x"), safety.rename("y")], axis=1).dropna().sort_index()
+            ax.plot(points["x"], points["y"], marker="o", ms=3, label=monitor, color=colors[monitor])
+            if 1.0 in points.index:
+                ax.plot(points.loc[1.0, "x"], points.loc[1.0, "y"], marker="o", ms=9, mfc="none", color=colors[monitor])
+        ax.set(xlabel="interventions per nominal lap", ylabel="failures prevented (rate)", ylim=(-0.05, 1.05),
+               title=f"Supervision: {action}, latency {latency} frames (circled: the run's threshold)")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.0, 0.5))
+        paths.append(_save(fig, out / f"supervision_{action}_latency{latency}.png"))
+    return paths
+
+
 def camera_views(views: dict[str, np.ndarray], title: str, out: Path) -> Path:
     """Camera frames side by side, each under its caption (`marmot view`)."""
     columns = min(3, len(views))

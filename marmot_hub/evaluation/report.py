@@ -65,7 +65,8 @@ def _unscored(results: pd.DataFrame, counts: pd.DataFrame, circuits, groups) -> 
     return found
 
 
-def render_report(metrics: dict, plots: list[Path], run: Path, case, calibration: dict | None = None) -> str:
+def render_report(metrics: dict, plots: list[Path], run: Path, case, calibration: dict | None = None,
+                  supervision: dict | None = None) -> str:
     results, counts = pd.DataFrame(metrics["results"]), pd.DataFrame(metrics["episodes"])
     reaction = pd.DataFrame(metrics["reaction"])
     monitors, groups = list(metrics["thresholds"]), metrics["groups"]
@@ -160,6 +161,7 @@ def render_report(metrics: dict, plots: list[Path], run: Path, case, calibration
 
     out += _paper_section(results, case, circuits)
     out += _frontier_section(calibration) if calibration and (calibration["anomalies"] or calibration["mutants"]) else []
+    out += _supervision_section(supervision) if supervision else []
     out += ["## Plots", ""] + [f"![{p.stem}](plots/{p.name})" for p in plots] + [""]
     return "\n".join(out)
 
@@ -200,4 +202,27 @@ def _frontier_section(calibration: dict) -> list[str]:
                 for m in calibration["mutants"]]
         out += [_table(["operator", "parameter", "role", "killed", "p", "OOB rate", "original OOB rate",
                         "steering corr.", "median frames to OOB", "seeds"], rows), ""]
+    return out
+
+
+def _supervision_section(supervision: dict) -> list[str]:
+    """What `marmot supervise` measured (RUN/supervision.json), at the run's thresholds."""
+    results = pd.DataFrame(supervision["results"])
+    at_threshold = results[(results["scale"] == 1.0) & (results["circuit"] == "all")]
+    out = ["## Supervision (closed loop)", "",
+           "Every evaluation scenario driven again (same seed, anomaly and driver) with the monitor online and the "
+           "safety action on its alarms: `slow` caps the speed, `stop` brakes to a standstill (the drive ends), "
+           "`handover` gives the expert the wheel for a hold time; the vehicle reacts `latency` frames after an alarm. "
+           "*Prevented*: misbehaving scenarios that no longer leave the road. On the other scenarios (nominal and "
+           "non-misbehaving): interventions per lap, laps not driven (stops), seconds lost (slower laps) and new "
+           "failures. At the run's thresholds; the plots sweep them.", ""]
+    rows = []
+    for (monitor, action, latency), r in at_threshold.groupby(["monitor", "action", "latency"], sort=True):
+        every, nominal = r[r["group"] == "all"].iloc[0], r[r["group"] == "nominal"]
+        per_lap = nominal["interventions_per_lap"].iloc[0] if len(nominal) else None
+        rows.append([monitor, action, str(latency), f"{every['prevented']}/{every['failures']}", every["prevented_rate"],
+                     _fmt(every["alarm_to_averted_oob_s"], 1), per_lap, _fmt(every["laps_lost"]),
+                     _fmt(every["seconds_lost"], 1), str(every["new_failures"])])
+    out += [_table(["monitor", "action", "latency", "prevented", "rate", "alarm to averted OOB (s)", "interventions per nominal lap",
+                    "laps lost", "seconds lost", "new failures"], rows, {4: "max", 6: "min"}), ""]
     return out

@@ -28,7 +28,7 @@ from marmot_hub.models.index import ModelIndex
 
 PULL_RECORD = ".marmot_pull.json"
 MODEL_ENTRY = "marmot_index.json"  # a model's entry of RUN/models/index.json, so pulled models rebuild it
-RESULT_FILES = ("metrics.json", "report.md", "episodes.parquet", "scores.parquet", "cost.json")
+RESULT_FILES = ("metrics.json", "report.md", "episodes.parquet", "scores.parquet", "cost.json", "supervision.json")
 
 
 def parse_target(text: str) -> tuple[str, str | None]:

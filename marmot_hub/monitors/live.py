@@ -21,7 +21,10 @@ class LiveMonitor:
 
     def step(self, frame: np.ndarray, output: np.ndarray | None = None) -> tuple[float, float, bool]:
         """(raw score, filtered score, alarm) of the next frame; calls on_alarm(frame index, filtered) on alarm."""
-        score = self.monitor.score_frame(frame, output)
+        return self.push(self.monitor.score_frame(frame, output))
+
+    def push(self, score: float) -> tuple[float, float, bool]:
+        """`step` for a frame whose raw score is already known (a recorded drive's)."""
         self._recent.appendleft(score)
         filtered = float(np.dot(self._weights[: len(self._recent)], self._recent) / self._weights.sum())
         alarm = filtered > self.threshold

@@ -17,6 +17,10 @@ from marmot_hub.sim.circuits import SPACING, Circuit
 
 
 class Driver(Protocol):
+    """A driver may also set `speed_cap` (a fraction of the vehicle's top speed, read every frame;
+    0 brings it to a safe stop, which ends the drive): what a supervisor's safety action does.
+    Drivers without it drive uncapped."""
+
     def reset(self, circuit: Circuit, rng: np.random.Generator, world) -> None:
         """Before the first frame: the circuit as driven, the episode's generator and its LabWorld."""
 

@@ -165,6 +165,7 @@ class Episode:
     onset_frame: int | None
     laps_completed: int
     oob_frames: tuple[int, ...] = ()  # first frame of every OOB episode (the road world drives on after one)
+    stopped: bool = False  # ended by a safe stop (the driver's speed cap 0, the vehicle at rest)
 
     @property
     def num_frames(self) -> int:
@@ -207,7 +208,7 @@ def run_episode(scenario: Scenario, driver: Driver, seed: int, world: LabWorld) 
     s_prev, progress = circuit.locate(pose[:2])[0], 0.0
     out = {k: [] for k in ("image", "state", "action", "anomaly", "oob")}
     oob_frame = onset = None
-    executed = np.zeros(2, np.float32)
+    executed, cap = np.zeros(2, np.float32), 1.0
     for t in range(max_frames):
         s, lateral = circuit.locate(pose[:2])
         progress += (s - s_prev + circuit.length / 2) % circuit.length - circuit.length / 2
@@ -225,12 +226,17 @@ def run_episode(scenario: Scenario, driver: Driver, seed: int, world: LabWorld) 
         if oob and oob_frame is None:
             oob_frame = t
         label, executed = driver.act(frame, pose)
+        cap = getattr(driver, "speed_cap", 1.0)
+        if cap < 1.0:  # a supervisor's speed cap; at 0 the rover stands still
+            executed = np.array([min(executed[0], cap * rover.max_linear), executed[1] if cap > 0 else 0.0], np.float32)
         heading_error = (pose[2] - circuit.frame_at(s)[1] + np.pi) % (2 * np.pi) - np.pi
         out["image"].append(frame)
         out["state"].append([pose[0], pose[1], pose[2], progress / circuit.length, lateral, heading_error, executed[0], executed[1]])
         out["action"].append(label)
         out["anomaly"].append(active)
         out["oob"].append(oob)
+        if cap == 0.0:
+            break
         if oob_frame is not None and t - oob_frame >= scenario.frames_after_oob:
             break
         slip = 1 + rover.slip * rng.standard_normal(2)
@@ -243,7 +249,7 @@ def run_episode(scenario: Scenario, driver: Driver, seed: int, world: LabWorld) 
         "oob": np.asarray(out["oob"], bool),
     }
     laps = int(max(progress, 0.0) // circuit.length)
-    return Episode(frames, oob_frame, onset, laps, () if oob_frame is None else (oob_frame,))
+    return Episode(frames, oob_frame, onset, laps, () if oob_frame is None else (oob_frame,), stopped=cap == 0.0)
 
 
 def parse_anomaly(text: str, onset_frame: int) -> Corruption | EnvironmentalAnomaly:

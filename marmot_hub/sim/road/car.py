@@ -29,14 +29,18 @@ class CarConfig:
     def clip(steering: np.ndarray) -> np.ndarray:
         return np.clip(np.asarray(steering, np.float32), -1.0, 1.0)
 
-    def throttle(self, steering: float, speed_kmh: float) -> float:
-        """ThirdEye's `1 - steering^2 - (speed / speed_limit)^2`."""
-        limit = self.min_speed_kmh if speed_kmh > self.max_speed_kmh else self.max_speed_kmh
+    def throttle(self, steering: float, speed_kmh: float, speed_cap: float = 1.0) -> float:
+        """ThirdEye's `1 - steering^2 - (speed / speed_limit)^2`. A supervisor's speed cap scales both
+        limits; at 0 the car brakes fully."""
+        top, low = self.max_speed_kmh * speed_cap, self.min_speed_kmh * speed_cap
+        if top == 0:
+            return -1.0
+        limit = low if speed_kmh > top else top
         return float(1.0 - steering**2 - (speed_kmh / limit) ** 2)
 
     def step(self, pose: np.ndarray, speed: float, steering: float, throttle: float, dt: float, rng) -> tuple[np.ndarray, float]:
-        """Pose and speed (m/s) after dt."""
-        accel = self.max_accel * throttle if throttle >= 0 else self.max_brake * throttle
+        """Pose and speed (m/s) after dt; a throttle below -1 (ThirdEye's loop over a speed limit) brakes fully."""
+        accel = self.max_accel * throttle if throttle >= 0 else self.max_brake * max(throttle, -1.0)
         speed = max(0.0, speed + (accel - self.drag * speed) * dt)
         moved = speed * (1 + self.slip * rng.standard_normal())
         yaw_rate = -moved * np.tan(np.radians(steering * self.max_steer_deg)) / self.wheelbase

@@ -8,7 +8,7 @@ noise, the expert's perturbations) comes from one seeded generator, so a seed fi
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 
@@ -209,11 +209,13 @@ class RoadDrive:
 
 
 def run_episode(scenario: RoadScenario, driver, seed: int, world: RoadWorld, side_cameras: bool = False) -> Episode:
-    """Drive until the laps are done or time runs out; each OBE puts the car back on the road."""
+    """Drive until the laps are done, time runs out or a safe stop; each OBE puts the car back on the road."""
     drive = RoadDrive(scenario, seed, world, side_cameras)
     driver.reset(drive.track, drive.rng, world)
-    while drive.observe():
+    stopped = False
+    while not stopped and drive.observe():
         label, executed = driver.act(drive.image, drive.pose)
-        steering = float(executed[0])
-        drive.act(label, steering, world.car.throttle(steering, drive.speed_kmh))
-    return drive.episode()
+        steering, cap = float(executed[0]), getattr(driver, "speed_cap", 1.0)
+        drive.act(label, steering, world.car.throttle(steering, drive.speed_kmh, cap))
+        stopped = cap == 0.0 and drive.speed == 0.0
+    return replace(drive.episode(), stopped=stopped)
