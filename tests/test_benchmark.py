@@ -122,6 +122,14 @@ def test_a_user_monitor_is_scored_reported_and_supervises_beside_the_built_in_on
     report = (run / "report.md").read_text()
     assert "## Supervision (closed loop)" in report and "| TapeCoverage | stop |" in report
     assert "plots/supervision_stop_latency2.png" in report and (run / "plots" / "supervision_slow_latency2.png").is_file()
+    code, _, err = marmot("supervise", "--run", str(run), "--monitor", "MR2", "--action", "stop", "--scales", "1",
+                          "--threads", "1", cwd=TESTS)  # supervised again: replaces that monitor and action alone
+    assert code == 0, err
+    again = json.loads((run / "supervision.json").read_text())
+    assert {(d["monitor"], d["action"], d["scale"]) for d in again["drives"]} == {
+        (m, a, s) for m in ("MR2", "TapeCoverage") for a in ("stop", "slow") for s in (1.0, 2.0)} - {("MR2", "stop", 2.0)}
+    assert [d for d in again["drives"] if d["monitor"] == "TapeCoverage"] == [
+        d for d in result["drives"] if d["monitor"] == "TapeCoverage"]
     code, _, err = marmot("supervise", "--run", str(run), "--action", "brake", cwd=TESTS)
     assert code == 2 and "unknown safety action 'brake'" in error_line(err)
 

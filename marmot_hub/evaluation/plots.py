@@ -156,6 +156,9 @@ def supervision_frontiers(supervision: dict, out: Path) -> list[Path]:
             ax.plot(points["x"], points["y"], marker="o", ms=3, label=monitor, color=colors[monitor])
             if 1.0 in points.index:
                 ax.plot(points.loc[1.0, "x"], points.loc[1.0, "y"], marker="o", ms=9, mfc="none", color=colors[monitor])
+        if not ax.lines:  # every nominal scenario misbehaved: no lap to count false interventions on
+            ax.text(0.5, 0.5, "no nominal scenario without misbehaviour:\ninterventions per nominal lap undefined",
+                    ha="center", va="center", transform=ax.transAxes)
         ax.set(xlabel="interventions per nominal lap", ylabel="failures prevented (rate)", ylim=(-0.05, 1.05),
                title=f"Supervision: {action}, latency {latency} frames (circled: the run's threshold)")
         ax.grid(alpha=0.3)

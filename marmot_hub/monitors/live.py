@@ -19,6 +19,10 @@ class LiveMonitor:
         self.monitor.start_episode(seed)
         self._recent, self.frame = deque(maxlen=self.k), 0
 
+    def reseed(self, seed: int) -> None:
+        """Restart the monitor's random stream mid-episode (the filter's window is kept)."""
+        self.monitor.start_episode(seed)
+
     def step(self, frame: np.ndarray, output: np.ndarray | None = None) -> tuple[float, float, bool]:
         """(raw score, filtered score, alarm) of the next frame; calls on_alarm(frame index, filtered) on alarm."""
         return self.push(self.monitor.score_frame(frame, output))

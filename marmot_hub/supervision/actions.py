@@ -47,8 +47,7 @@ class SafetyAction(ABC):
 
     def start_episode(self) -> None:
         self._delayed = deque([False] * self.latency)
-        self._was_active, self.interventions, self.effect_frames = False, 0, []
-        self._frame = 0
+        self._was_active, self._frame, self.effect_frames = False, 0, []
 
     def step(self, alarm: bool) -> Control:
         """The control of the next frame, given whether the monitor alarms on it."""
@@ -56,10 +55,14 @@ class SafetyAction(ABC):
         control = self.react(self._delayed.popleft())
         active = control != FREE
         if active and not self._was_active:
-            self.interventions += 1
             self.effect_frames.append(self._frame)
         self._was_active, self._frame = active, self._frame + 1
         return control
+
+    @property
+    def interventions(self) -> int:
+        """How many times the action took effect in this episode."""
+        return len(self.effect_frames)
 
     @abstractmethod
     def react(self, alarm: bool) -> Control:

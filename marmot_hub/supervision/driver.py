@@ -39,25 +39,24 @@ class SupervisedDriver:
         self.clip = world.clip_command
         self.monitor.start_episode(self.seed)
         self.action.start_episode()
-        self.frame, self.speed_cap = 0, 1.0
+        self.speed_cap = 1.0
         self.alarms: list[bool] = []
         self.controls: list[Control] = []  # per frame, for the drive's accounting
 
     def act(self, frame, pose):
-        t, prefix = self.frame, self.prefix
+        t, prefix = len(self.alarms), self.prefix
         if prefix is not None and t < prefix.frames:
             label = prefix.actions[t]
             _, _, alarm = self.monitor.push(float(prefix.scores[t]))
         else:
             if prefix is not None and t == prefix.frames:
-                self.monitor.monitor.start_episode(prefix.seed)
+                self.monitor.reseed(prefix.seed)
             label, _ = self.model.act(frame, pose)
             _, _, alarm = self.monitor.step(frame, label)
         control = self.action.step(alarm)
         self.speed_cap = control.speed_cap
         self.alarms.append(alarm)
         self.controls.append(control)
-        self.frame += 1
         if control.expert:
             return self.expert.act(frame, pose)
         return label, self.clip(label)

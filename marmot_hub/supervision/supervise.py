@@ -26,7 +26,7 @@ from marmot_hub.datasets import episode_commands, read_episodes
 from marmot_hub.errors import MarmotError
 from marmot_hub.evaluation import EPISODE_COLUMNS, SCORE_COLUMNS, read_result_table
 from marmot_hub.executor import SERIAL, Executor, Task
-from marmot_hub.files import write_json_atomic
+from marmot_hub.files import exclusive, write_json_atomic
 from marmot_hub.models import shared_model
 from marmot_hub.monitors import LiveMonitor, MonitorContext, ar_filter, build_monitor
 from marmot_hub.supervision.actions import ACTIONS, FREE, build_action
@@ -111,13 +111,12 @@ def recorded_drives(run: Path) -> tuple[list[RecordedDrive], dict]:
     """Every evaluation drive of the run but the threshold ones, with what the recording did, and
     the recorded commands and states by dataset and episode."""
     episodes = read_result_table(run / "episodes.parquet", EPISODE_COLUMNS)
+    episodes = episodes[episodes["group"] != "threshold"]
     found, commands = [], {}
     for dataset in sorted(set(episodes["dataset"])):
         commands[dataset] = episode_commands(run / "datasets" / dataset)
     annotations = {(d, a["episode_index"]): a for d in commands for a in read_episodes(run / "datasets" / d)}
     for row in episodes.itertuples():
-        if row.group == "threshold":
-            continue
         a = annotations[row.dataset, row.episode_index]
         state = commands[row.dataset][row.episode_index]["state"]
         found.append(RecordedDrive(row.dataset, int(row.episode_index), row.circuit, row.group, bool(row.misbehaved), a["driver"],
@@ -141,7 +140,7 @@ def supervise_run(run: Path, config: SupervisionConfig, executor: Executor = SER
     thresholds = json.loads(metrics_file.read_text())["thresholds"]
     scores = read_result_table(run / "scores.parquet", SCORE_COLUMNS)
     recorded, commands = recorded_drives(run)
-    drives, models = [], str(run / "models")
+    models, result = str(run / "models"), None
     for spec in config.monitors:
         name = build_monitor(spec, MonitorContext(run / "models")).name
         if thresholds.get(name) is None:
@@ -149,9 +148,10 @@ def supervise_run(run: Path, config: SupervisionConfig, executor: Executor = SER
                               f"`marmot evaluate --run {run} --monitor {spec}`)")
         raw = {key: rows.sort_values("frame_index")["score"].to_numpy(np.float64)
                for key, rows in scores[scores["monitor"] == name].groupby(["dataset", "episode_index"])}
-        drives += _supervise_monitor(case, models, spec, name, thresholds[name], latency, config, recorded, commands, raw,
-                                     executor)
-    return _write(run, case, thresholds, drives)
+        drives = _supervise_monitor(case, models, spec, name, thresholds[name], latency, config, recorded, commands, raw,
+                                    executor)
+        result = _write(run, case, thresholds, drives)  # each monitor's drives kept as soon as they are done
+    return result
 
 
 def _supervise_monitor(case, models, spec, name, threshold, latency, config, recorded, commands, raw, executor) -> list[dict]:
@@ -189,12 +189,19 @@ def _supervise_monitor(case, models, spec, name, threshold, latency, config, rec
 
 
 def _write(run: Path, case, thresholds: dict, drives: list[dict]) -> dict:
-    """Merge the drives into RUN/supervision.json (a monitor, action and latency supervised again replace their old ones)."""
+    """Merge the drives into RUN/supervision.json (a monitor, action and latency supervised again
+    replace their old ones); one writer at a time, so supervisors of other monitors may run beside."""
     file = run / SUPERVISION_FILE
-    old = json.loads(file.read_text()) if file.is_file() else {"drives": []}
+    with exclusive(run / ".supervision.lock"):
+        return _merge(file, case, thresholds, drives)
+
+
+def _merge(file: Path, case, thresholds: dict, drives: list[dict]) -> dict:
+    old = json.loads(file.read_text()) if file.is_file() else {"drives": [], "thresholds": {}}
     replaced = {(d["monitor"], d["action"], d["latency"]) for d in drives}
     drives = [d for d in old["drives"] if (d["monitor"], d["action"], d["latency"]) not in replaced] + drives
     drives.sort(key=lambda d: (d["monitor"], d["action"], d["latency"], d["scale"], d["dataset"], d["episode_index"]))
+    thresholds = {**old["thresholds"], **thresholds}
     result = {"case_study": case.name, "fps": case.fps, "thresholds": {m: thresholds[m] for m in sorted({d["monitor"] for d in drives})},
               "results": summarize(drives, case.fps), "drives": drives}
     write_json_atomic(file, result)
