@@ -100,7 +100,7 @@ def _copy(run: Path, tmp_path: Path) -> Path:
 def test_a_user_monitor_is_scored_reported_and_supervises_beside_the_built_in_ones(smoke, tmp_path):
     run = _copy(smoke[0], tmp_path)
     before = pd.read_parquet(run / "scores.parquet")
-    code, _, err = marmot("supervise", "--run", str(run), "--monitor", "tape_monitor:build", cwd=TESTS)
+    code, _, err = marmot("supervise", "--run", str(run), "--monitor", "MR2", "--monitor", "tape_monitor:build", cwd=TESTS)
     assert code == 2 and "no threshold" in error_line(err) and not (run / "supervision.json").exists()
     code, out, err = marmot("evaluate", "--run", str(run), "--monitor", "tape_monitor:build", cwd=TESTS)
     assert code == 0, err

@@ -140,12 +140,13 @@ def supervise_run(run: Path, config: SupervisionConfig, executor: Executor = SER
     thresholds = json.loads(metrics_file.read_text())["thresholds"]
     scores = read_result_table(run / "scores.parquet", SCORE_COLUMNS)
     recorded, commands = recorded_drives(run)
-    models, result = str(run / "models"), None
-    for spec in config.monitors:
-        name = build_monitor(spec, MonitorContext(run / "models")).name
+    names = {spec: build_monitor(spec, MonitorContext(run / "models")).name for spec in config.monitors}
+    for spec, name in names.items():  # all checked before any drive is written
         if thresholds.get(name) is None:
             raise MarmotError(f"monitor {spec!r}: no threshold in {metrics_file} (evaluate it first: "
                               f"`marmot evaluate --run {run} --monitor {spec}`)")
+    models, result = str(run / "models"), None
+    for spec, name in names.items():
         raw = {key: rows.sort_values("frame_index")["score"].to_numpy(np.float64)
                for key, rows in scores[scores["monitor"] == name].groupby(["dataset", "episode_index"])}
         drives = _supervise_monitor(case, models, spec, name, thresholds[name], latency, config, recorded, commands, raw,
