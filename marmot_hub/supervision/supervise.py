@@ -194,18 +194,15 @@ def _write(run: Path, case, thresholds: dict, drives: list[dict]) -> dict:
     replace their old ones); one writer at a time, so supervisors of other monitors may run beside."""
     file = run / SUPERVISION_FILE
     with exclusive(run / ".supervision.lock"):
-        return _merge(file, case, thresholds, drives)
-
-
-def _merge(file: Path, case, thresholds: dict, drives: list[dict]) -> dict:
-    old = json.loads(file.read_text()) if file.is_file() else {"drives": [], "thresholds": {}}
-    replaced = {(d["monitor"], d["action"], d["latency"]) for d in drives}
-    drives = [d for d in old["drives"] if (d["monitor"], d["action"], d["latency"]) not in replaced] + drives
-    drives.sort(key=lambda d: (d["monitor"], d["action"], d["latency"], d["scale"], d["dataset"], d["episode_index"]))
-    thresholds = {**old["thresholds"], **thresholds}
-    result = {"case_study": case.name, "fps": case.fps, "thresholds": {m: thresholds[m] for m in sorted({d["monitor"] for d in drives})},
-              "results": summarize(drives, case.fps), "drives": drives}
-    write_json_atomic(file, result)
+        old = json.loads(file.read_text()) if file.is_file() else {"drives": [], "thresholds": {}}
+        replaced = {(d["monitor"], d["action"], d["latency"]) for d in drives}
+        drives = [d for d in old["drives"] if (d["monitor"], d["action"], d["latency"]) not in replaced] + drives
+        drives.sort(key=lambda d: (d["monitor"], d["action"], d["latency"], d["scale"], d["dataset"], d["episode_index"]))
+        thresholds = {**old["thresholds"], **thresholds}
+        result = {"case_study": case.name, "fps": case.fps,
+                  "thresholds": {m: thresholds[m] for m in sorted({d["monitor"] for d in drives})},
+                  "results": summarize(drives, case.fps), "drives": drives}
+        write_json_atomic(file, result)
     return result
 
 
