@@ -107,12 +107,13 @@ def cmd_drive(args):
         driver = world.expert()
     else:
         from marmot_hub.models import load_model
+        from marmot_hub.sim.drivers import frame_by_frame
 
         model = load_model(args.model)
         if not model.drives:
             raise MarmotError(f"{args.model}: a {model.architecture} cannot drive; give a driving model folder")
         driver = world.model_driver(_follow_up_driver(model, args.mr, args.seed) if args.mr
-                                    else lambda frame: model.predict(frame[None])[0])
+                                    else frame_by_frame(model))
     result = summary(world.run_episode(scenario, driver, args.seed))
     print(json.dumps(result) if args.json else "\n".join(f"{k}: {v}" for k, v in result.items()))
 

@@ -26,6 +26,7 @@ from marmot_hub.executor import SERIAL, Executor, Task
 from marmot_hub.frontier.calibration import CalibrationConfig, calibrated_setting
 from marmot_hub.frontier.probes import CalibrationFile
 from marmot_hub.models import ModelIndex, shared_model
+from marmot_hub.sim.drivers import frame_by_frame
 
 AUTO = "auto"  # a severity or intensity that `marmot calibrate` finds
 
@@ -268,5 +269,5 @@ def drive_evaluation_episode(case_name: str, models: str, cfg: EvaluationRecordi
     world = get_case_study(case_name).world
     model = shared_model(Path(models) / drive.driver)
     scenario = world.evaluation_scenario(cfg, drive, np.random.default_rng(ep_seed))
-    episode = world.run_episode(scenario, world.model_driver(lambda frame: model.predict(frame[None])[0]), ep_seed)
+    episode = world.run_episode(scenario, world.model_driver(frame_by_frame(model)), ep_seed)
     return episode, world.scenario_record(scenario)

@@ -26,6 +26,7 @@ from marmot_hub.frontier.search import MISBEHAVING_RATE, Bisection, frontier_int
 from marmot_hub.sim.corruptions import CORRUPTIONS, PAPER_LEVELS, max_severity
 from marmot_hub.sim.environment import ENVIRONMENTAL_KINDS, VIEW_AHEAD, EnvironmentalAnomaly
 from marmot_hub.sim.circuits import SPACING
+from marmot_hub.sim.drivers import frame_by_frame
 
 PLACEMENTS = ("curve", "straight")
 SIDES = ("left", "right")  # of the driving direction; the circuits run counter-clockwise, so right is a curve's outside
@@ -145,7 +146,7 @@ def drive_probe_lap(case_name: str, models: str, original: str, evaluation, prob
     scenario = world.evaluation_scenario(evaluation, drive, np.random.default_rng(lap_seed))
     corruption = scenario.corruption and replace(scenario.corruption, onset_frame=0)
     scenario = replace(scenario, laps=probe_laps, corruption=corruption)
-    return world.run_episode(scenario, world.model_driver(lambda frame: model.predict(frame[None])[0]), lap_seed).oob_frame
+    return world.run_episode(scenario, world.model_driver(frame_by_frame(model)), lap_seed).oob_frame
 
 
 def _frontier_entry(search: AnomalySearch, role: str, intensity: float, probe: dict, paper: tuple[int, ...]) -> dict:

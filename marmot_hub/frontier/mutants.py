@@ -25,6 +25,7 @@ from marmot_hub.executor import SERIAL, Executor, Task
 from marmot_hub.frontier.probes import CalibrationFile, kill_decided, probe_record, probe_seed, sample_laps
 from marmot_hub.frontier.search import ALPHA, Bisection, killed
 from marmot_hub.models import shared_model
+from marmot_hub.sim.drivers import frame_by_frame
 
 ORIGINAL = "original"
 
@@ -93,7 +94,7 @@ def drive_mutant_lap(case_name: str, models: str, evaluation, name: str, circuit
 
     world, model = get_case_study(case_name).world, shared_model(Path(models) / name)
     scenario = world.evaluation_scenario(evaluation, Drive("internal", circuit, name), np.random.default_rng(lap_seed))
-    episode = world.run_episode(scenario, world.model_driver(lambda frame: model.predict(frame[None])[0]), lap_seed)
+    episode = world.run_episode(scenario, world.model_driver(frame_by_frame(model)), lap_seed)
     return episode.oob_frame, episode.frames["image"] if keep_frames else None
 
 

@@ -108,6 +108,11 @@ class Expert:
         return label, executed
 
 
+def frame_by_frame(model) -> Callable[[np.ndarray], np.ndarray]:
+    """A model's batched `predict` as the one-frame callable a ModelDriver drives with."""
+    return lambda frame: model.predict(frame[None])[0]
+
+
 class ModelDriver:
     """Drives with any callable from an RGB camera frame (H, W, 3) uint8 to (linear, angular)."""
 

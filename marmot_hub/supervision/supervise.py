@@ -29,6 +29,7 @@ from marmot_hub.executor import SERIAL, Executor, Task
 from marmot_hub.files import exclusive, write_json_atomic
 from marmot_hub.models import shared_model
 from marmot_hub.monitors import LiveMonitor, MonitorContext, ar_filter, build_monitor
+from marmot_hub.sim.drivers import frame_by_frame
 from marmot_hub.supervision.actions import ACTIONS, FREE, build_action
 from marmot_hub.supervision.driver import RecordedPrefix, SupervisedDriver
 
@@ -70,7 +71,7 @@ def supervised_drive(case_name: str, models: str, monitor_spec: str, drive: Reco
     case = get_case_study(case_name)
     world, model = case.world, shared_model(Path(models) / drive.driver)
     monitor = LiveMonitor(_monitor(monitor_spec, models, drive.driver), threshold, FILTER_K)
-    driver = SupervisedDriver(world.model_driver(lambda frame: model.predict(frame[None])[0]), world.expert(), monitor,
+    driver = SupervisedDriver(world.model_driver(frame_by_frame(model)), world.expert(), monitor,
                               build_action(action, latency, case.fps), drive.seed, prefix)
     episode = world.run_episode(world.scenario_from_record(drive.scenario), driver, drive.seed)
     return episode, driver
