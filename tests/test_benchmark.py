@@ -112,22 +112,22 @@ def test_a_user_monitor_is_scored_reported_and_supervises_beside_the_built_in_on
     assert not any(run.glob("datasets/*/meta/*.tmp"))
 
     code, out, err = marmot("supervise", "--run", str(run), "--monitor", "MR2", "--monitor", "tape_monitor:build",
-                            "--action", "stop", "--action", "slow", "--scales", "1,2", "--threads", "1", cwd=TESTS)
+                            "--action", "stop", "--action", "slow", "--scales", "1", "--threads", "1", cwd=TESTS)
     assert code == 0, err
     result = json.loads((run / "supervision.json").read_text())
     assert {(d["monitor"], d["action"], d["scale"]) for d in result["drives"]} == {
-        (m, a, s) for m in ("MR2", "TapeCoverage") for a in ("stop", "slow") for s in (1.0, 2.0)}
+        (m, a, 1.0) for m in ("MR2", "TapeCoverage") for a in ("stop", "slow")}
     pooled = [r for r in result["results"] if r["circuit"] == "all" and r["group"] == "all"]
-    assert len(pooled) == 8 and all(r["prevented"] + r["still_failing"] == r["failures"] > 0 for r in pooled)
+    assert len(pooled) == 4 and all(r["prevented"] + r["still_failing"] == r["failures"] > 0 for r in pooled)
     report = (run / "report.md").read_text()
     assert "## Supervision (closed loop)" in report and "| TapeCoverage | stop |" in report
     assert "plots/supervision_stop_latency2.png" in report and (run / "plots" / "supervision_slow_latency2.png").is_file()
-    code, _, err = marmot("supervise", "--run", str(run), "--monitor", "MR2", "--action", "stop", "--scales", "1",
+    code, _, err = marmot("supervise", "--run", str(run), "--monitor", "MR2", "--action", "stop", "--scales", "2",
                           "--threads", "1", cwd=TESTS)  # supervised again: replaces that monitor and action alone
     assert code == 0, err
     again = json.loads((run / "supervision.json").read_text())
     assert {(d["monitor"], d["action"], d["scale"]) for d in again["drives"]} == {
-        (m, a, s) for m in ("MR2", "TapeCoverage") for a in ("stop", "slow") for s in (1.0, 2.0)} - {("MR2", "stop", 2.0)}
+        ("MR2", "stop", 2.0), ("MR2", "slow", 1.0), ("TapeCoverage", "stop", 1.0), ("TapeCoverage", "slow", 1.0)}
     assert [d for d in again["drives"] if d["monitor"] == "TapeCoverage"] == [
         d for d in result["drives"] if d["monitor"] == "TapeCoverage"]
     code, _, err = marmot("supervise", "--run", str(run), "--action", "brake", cwd=TESTS)

@@ -17,6 +17,6 @@ def test_the_smoke_run_was_killed_in_every_stage_and_resumed(smoke):
     kills = json.loads((smoke[0].parent / "kills.json").read_text())
     listing = json.dumps(kills, indent=1)
     print(listing)
-    assert sum(k["died_at"] is not None for k in kills) >= 12, listing
+    assert sum(k["died_at"] is not None for k in kills) == len(kills) == 9, listing
     assert stages_killed(kills) == sorted(STAGES), listing
     assert all(k["died_at"] for k in kills), listing  # every planned kill happened

@@ -1,19 +1,13 @@
 """Executors: serial and Ray give the same results in task order; a Ray run of the smoke benchmark on a
-two-node cluster, with one of its workers killed mid-task, gives the serial run's outputs."""
+two-node cluster (conftest), with one of its workers killed mid-task, gives the serial run's outputs."""
 
 import json
-import os
-import signal
-import threading
-import time
-from pathlib import Path
 
 import pytest
 
 from marmot_hub.errors import MarmotError
 from marmot_hub.executor import ExecutorConfig, SerialExecutor, Task, make_executor
 from marmot_hub.faults import run_outputs
-from test_cli import marmot
 
 
 def refuse(x):
@@ -58,22 +52,9 @@ def test_bad_executor_settings_are_refused():
         make_executor(ExecutorConfig("ray", workers=0))
 
 
-@pytest.fixture(scope="module")
-def cluster():
-    """A fake two-node Ray cluster on this machine, one CPU per node."""
-    ray = pytest.importorskip("ray")
-    from ray.cluster_utils import Cluster
-
-    nodes = Cluster(initialize_head=True, head_node_args={"num_cpus": 1, "object_store_memory": 300 * 2**20})
-    nodes.add_node(num_cpus=1, object_store_memory=300 * 2**20)
-    nodes.wait_for_nodes()
-    yield nodes
-    ray.shutdown()
-    nodes.shutdown()
-
-
 @pytest.mark.slow
-def test_ray_tasks_come_back_in_order_and_fail_by_name(cluster):
+def test_ray_tasks_come_back_in_order_and_fail_by_name(cluster, ray_smoke):
+    """On the cluster the smoke run used (after it: its killer must not take these tasks' workers)."""
     from marmot_hub.case_studies import get_case_study
 
     executor = make_executor(ExecutorConfig("ray", address=cluster.address))
@@ -84,49 +65,9 @@ def test_ray_tasks_come_back_in_order_and_fail_by_name(cluster):
         list(executor.map([Task(f"case/{i}", get_case_study, (name,)) for i, name in enumerate(names)]))
 
 
-def _running_task_workers() -> list[int]:
-    """Ray worker processes running one of our tasks (Ray titles them after the function)."""
-    pids = []
-    for entry in Path("/proc").iterdir():
-        try:
-            if entry.name.isdigit() and (entry / "cmdline").read_bytes().startswith(b"ray::_run_task"):
-                pids.append(int(entry.name))
-        except OSError:
-            continue
-    return pids
-
-
-@pytest.fixture(scope="module")
-def ray_smoke(cluster, tmp_path_factory):
-    """(run, kills) of the smoke benchmark on the two-node cluster; one worker is killed with
-    SIGKILL while it drives an evaluation episode."""
-    run = tmp_path_factory.mktemp("ray") / "run"
-    kills, done = [], threading.Event()
-
-    def kill_one_evaluation_drive():
-        while not done.is_set() and not kills:
-            if (run / ".stages" / "mutate.json").is_file() and (pids := _running_task_workers()):
-                time.sleep(0.5)  # well inside the drive
-                try:
-                    os.kill(pids[0], signal.SIGKILL)
-                    kills.append(pids[0])
-                except ProcessLookupError:
-                    continue
-            time.sleep(0.2)
-
-    killer = threading.Thread(target=kill_one_evaluation_drive, daemon=True)
-    killer.start()
-    code, out, err = marmot("benchmark", "--preset", "smoke", "--out", str(run), "--executor", "ray",
-                            "--address", cluster.address, "--threads", "1")
-    done.set()
-    killer.join()
-    assert code == 0, err[-3000:]
-    return run, kills
-
-
 @pytest.mark.slow
 def test_ray_smoke_benchmark_on_two_nodes_matches_serial(smoke, ray_smoke):
-    """The serial run was killed 16 times and resumed (test_crash); the Ray run was not: the same
+    """The serial run was killed 9 times and resumed (test_crash); the Ray run was not: the same
     outputs show both that the schedule and that the crashes change nothing."""
     serial, ray_run = run_outputs(smoke[0]), run_outputs(ray_smoke[0])
     assert sorted(serial) == sorted(ray_run)

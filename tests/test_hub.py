@@ -10,6 +10,7 @@ import yaml
 from huggingface_hub import DatasetCard, ModelCard
 
 from marmot_hub.case_studies import get_case_study
+from marmot_hub.cli import main
 from marmot_hub.evaluation import compute_metrics, episodes_table
 from marmot_hub.evaluation.scoring import score_dataset
 from marmot_hub.executor import torch_threads
@@ -34,12 +35,10 @@ def published(smoke, tmp_path_factory):
 def test_round_trip_gives_the_same_metrics(published, tmp_path):
     run, hub, _ = published
     copy = tmp_path / "pulled"
-    for root in sorted((run / "datasets").iterdir()):
-        code, _, err = marmot("pull", f"marmot/{root.name}", "--from", f"local:{hub}", "--out", str(copy / "datasets" / root.name))
-        assert code == 0, err
-    for entry in json.loads((run / "models" / "index.json").read_text()):
-        code, _, err = marmot("pull", f"marmot/{entry['name']}", "--from", f"local:{hub}", "--out", str(copy / "models" / entry["name"]))
-        assert code == 0, err
+    repos = [("datasets", root.name) for root in sorted((run / "datasets").iterdir())]
+    repos += [("models", entry["name"]) for entry in json.loads((run / "models" / "index.json").read_text())]
+    for kind, name in repos:  # in this process: the command line's own pulls are the tests below
+        assert main(["pull", f"marmot/{name}", "--from", f"local:{hub}", "--out", str(copy / kind / name)]) == 0
     assert json.loads((copy / "models" / "index.json").read_text()) == json.loads((run / "models" / "index.json").read_text())
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 

@@ -1,6 +1,7 @@
 """`marmot train --preset smoke`: the whole zoo, loadable, carded, indexed, resumable; `marmot drive` with a model."""
 
 import json
+import shutil
 import subprocess
 import sys
 
@@ -17,11 +18,18 @@ ROLES = {"driving", "mutant", "ensemble_member", "mcdropout", "autoencoder"}
 
 
 @pytest.fixture(scope="module")
-def smoke_zoo(tmp_path_factory):
-    run = tmp_path_factory.mktemp("zoo")
-    assert main(["record", "--preset", "smoke", "--out", str(run)]) == 0
-    assert main(["train", "--preset", "smoke", "--out", str(run)]) == 0
-    return run
+def smoke_zoo(smoke, tmp_path_factory):
+    """A copy of the smoke run's training recordings and of the zoo its train stage made (`train_zoo`,
+    as `marmot train --preset smoke`), without the models its mutant search added after it."""
+    run, zoo = smoke[0], tmp_path_factory.mktemp("zoo")
+    for root in run.glob("datasets/training-*"):
+        shutil.copytree(root, zoo / "datasets" / root.name)
+    planned = {s.name for s in plan_zoo("smoke", get_case_study("leorover"))}
+    index = [e for e in json.loads((run / "models" / "index.json").read_text()) if e["name"] in planned]
+    for entry in index:
+        shutil.copytree(run / "models" / entry["name"], zoo / "models" / entry["name"])
+    (zoo / "models" / "index.json").write_text(json.dumps(index, indent=1))
+    return zoo
 
 
 def test_smoke_zoo_is_complete_and_indexed(smoke_zoo):

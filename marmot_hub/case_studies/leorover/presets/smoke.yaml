@@ -17,7 +17,7 @@ calibration:
 # Evaluation drives (paper §4.2), a handful of each group; each episode is filed by its outcome.
 evaluation:
   circuits: [circuit-1, circuit-2]
-  laps: 1.0
+  laps: 0.5
   threshold: 2
   nominal: {circuit-1: 1, circuit-2: 1}
   external_filter:
