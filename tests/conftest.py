@@ -18,7 +18,7 @@ from test_cli import marmot
 
 
 SMOKE = ("--preset", "smoke", "--threads", "1")  # one torch thread per task, as a Ray run has
-RUNS = {}  # fixture name -> how to make that run in a new folder, in the order the runs finish
+RUNS = {}  # fixture name -> how to make that run in a new folder, in the order their tests go
 
 
 def benchmark_run(make):
@@ -107,14 +107,14 @@ def cluster():
 
 
 def _last_run_needed(item) -> int:
-    """0 for a test that needs no run, else 1 + the place in RUNS of the last-finishing one it needs."""
+    """0 for a test that needs no run, else 1 + the place in RUNS of the last one it needs."""
     return max((1 + list(RUNS).index(name) for name in item.fixturenames if name in RUNS), default=0)
 
 
 def pytest_collection_modifyitems(items):
-    """Modules that need no benchmark run first, so that the runs cook meanwhile, then those that need
-    the runs that finish first; a module's tests stay together and in order (its module fixtures are
-    made once)."""
+    """Modules that need no benchmark run first, so that the runs cook meanwhile, then by the runs they
+    need (the Dave-2 run, the shortest, first); a module's tests stay together and in order (its
+    module fixtures are made once)."""
     rank = {}
     for item in items:
         rank[item.module] = max(rank.get(item.module, 0), _last_run_needed(item))
@@ -131,19 +131,14 @@ def benchmark_runs(request, tmp_path_factory):
         yield {name: pool.submit(RUNS[name], folders[name], cluster=cluster) for name in needed}
 
 
-@pytest.fixture(name="smoke", scope="session")
-def smoke_fixture(benchmark_runs):
-    """(run folder, stdout) of the LeoRover smoke run."""
-    return benchmark_runs["smoke"].result()
+def _waiting_for(name):
+    @pytest.fixture(name=name, scope="session")
+    def run(benchmark_runs):
+        return benchmark_runs[name].result()
+
+    run.__doc__ = RUNS[name].__doc__
+    return run
 
 
-@pytest.fixture(name="dave2_smoke", scope="session")
-def dave2_smoke_fixture(benchmark_runs):
-    """(run folder, stdout) of the Dave-2 smoke run."""
-    return benchmark_runs["dave2_smoke"].result()
-
-
-@pytest.fixture(name="ray_smoke", scope="session")
-def ray_smoke_fixture(benchmark_runs):
-    """(run folder, [killed worker pid]) of the smoke run on the two-node Ray cluster."""
-    return benchmark_runs["ray_smoke"].result()
+for _name in RUNS:  # the fixtures `smoke`, `dave2_smoke`, `ray_smoke`: what their run returns, once it is made
+    globals()[f"{_name}_fixture"] = _waiting_for(_name)
