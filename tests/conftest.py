@@ -1,7 +1,7 @@
 """The benchmark runs the tests share: the smoke benchmark of each case study, and the LeoRover one
 again on a two-node Ray cluster. The runs a session's tests need start in the background as soon as
-it starts and run side by side (one torch thread each), while the
-modules that need no run go first; a test that needs a run waits for it."""
+it starts and run side by side (one torch thread each), while the modules that need no run go
+first; a test that needs a run waits for it."""
 
 import json
 import os
@@ -18,7 +18,7 @@ from test_cli import marmot
 
 
 SMOKE = ("--preset", "smoke", "--threads", "1")  # one torch thread per task, as a Ray run has
-RUNS = {}  # fixture name -> how to make that run in a new folder, in the order their tests go
+RUNS = {}  # fixture name -> make(folder, cluster): that run in a new folder; in the order their tests go
 
 
 def benchmark_run(make):
@@ -27,7 +27,7 @@ def benchmark_run(make):
 
 
 @benchmark_run
-def dave2_smoke(folder: Path, **_):
+def dave2_smoke(folder: Path, cluster):
     """`marmot benchmark --case-study dave2 --preset smoke` from an empty folder."""
     run = folder / "run"
     code, out, err = marmot("benchmark", "--case-study", "dave2", *SMOKE, "--out", str(run))
@@ -36,7 +36,7 @@ def dave2_smoke(folder: Path, **_):
 
 
 @benchmark_run
-def smoke(folder: Path, **_):
+def smoke(folder: Path, cluster):
     """`marmot benchmark --preset smoke` from an empty folder, killed with SIGKILL 9 times on the
     way (at a failpoint inside every stage and twice at a random time in the score stage,
     marmot_hub.faults) and re-run after each kill, then run to the end:
@@ -64,7 +64,7 @@ def _running_task_workers() -> list[int]:
 
 
 @benchmark_run
-def ray_smoke(folder: Path, cluster=None):
+def ray_smoke(folder: Path, cluster):
     """The smoke benchmark on the two-node cluster, and the pid of the worker killed with SIGKILL
     while it drove an evaluation episode (the evaluation recordings' stage, after mutate)."""
     run, kills, done = folder / "run", [], threading.Event()

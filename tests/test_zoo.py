@@ -1,6 +1,7 @@
 """`marmot train --preset smoke`: the whole zoo, loadable, carded, indexed, resumable; `marmot drive` with a model."""
 
 import json
+import os
 import shutil
 import subprocess
 import sys
@@ -10,7 +11,7 @@ import pytest
 from huggingface_hub import ModelCard
 
 from marmot_hub.cli import main
-from marmot_hub.models import ARCHITECTURES, load_model
+from marmot_hub.models import ARCHITECTURES, ModelIndex, load_model
 from marmot_hub.case_studies import get_case_study
 from marmot_hub.training.zoo import plan_zoo
 
@@ -23,12 +24,12 @@ def smoke_zoo(smoke, tmp_path_factory):
     as `marmot train --preset smoke`), without the models its mutant search added after it."""
     run, zoo = smoke[0], tmp_path_factory.mktemp("zoo")
     for root in run.glob("datasets/training-*"):
-        shutil.copytree(root, zoo / "datasets" / root.name)
+        shutil.copytree(root, zoo / "datasets" / root.name, copy_function=os.link)  # read, never written
     planned = {s.name for s in plan_zoo("smoke", get_case_study("leorover"))}
-    index = [e for e in json.loads((run / "models" / "index.json").read_text()) if e["name"] in planned]
-    for entry in index:
+    index = [e for e in ModelIndex(run / "models").entries if e["name"] in planned]
+    for entry in index:  # copied: test_retraining_skips_finished_models runs `train` on them
         shutil.copytree(run / "models" / entry["name"], zoo / "models" / entry["name"])
-    (zoo / "models" / "index.json").write_text(json.dumps(index, indent=1))
+    ModelIndex(zoo / "models").write(index)
     return zoo
 
 
