@@ -1,20 +1,30 @@
 """The benchmark runs the tests share: the smoke benchmark of each case study, and the LeoRover one
 again on a two-node Ray cluster. The runs a session's tests need start in the background as soon as
 it starts and run side by side (one torch thread each), while the modules that need no run go
-first; a test that needs a run waits for it."""
+first; a test that needs a run waits for it.
+
+`make test` runs the tests in two pytest-xdist workers (`-n 2 --dist loadfile`, a module stays on one
+worker). The runs are then made once, by the process that owns the session (xdist's controller, or
+pytest itself without xdist), in a folder every worker sees; each run's result is a JSON file there
+that the workers' fixtures wait for."""
 
 import json
 import os
 import signal
 import threading
 import time
+import traceback
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
+from types import SimpleNamespace
 
 import pytest
 
-from marmot_hub.faults import kill_and_resume
-from test_cli import marmot
+if os.environ.get("PYTEST_XDIST_WORKER"):  # two workers beside the runs on two cores: one torch thread each,
+    os.environ.setdefault("OMP_NUM_THREADS", "1")  # for this worker and the commands its tests start
+
+from marmot_hub.faults import kill_and_resume  # noqa: E402 - after the thread setting
+from test_cli import marmot  # noqa: E402
 
 
 SMOKE = ("--preset", "smoke", "--threads", "1")  # one torch thread per task, as a Ray run has
@@ -90,20 +100,62 @@ def ray_smoke(folder: Path, cluster):
     return run, kills
 
 
-@pytest.fixture(scope="session")
-def cluster():
-    """A fake two-node Ray cluster on this machine, one CPU per node. Its workers run at the tests'
-    priority (Ray nices them by 15), so that its run keeps pace with the others'."""
-    ray = pytest.importorskip("ray")
-    from ray.cluster_utils import Cluster
+class BenchmarkRuns:
+    """The owner's side: makes the needed runs side by side in threads (and the two-node Ray cluster
+    the Ray run needs), and publishes each one's result, or its error, as `<name>.json` in `folder`.
+    The cluster's workers are niced by 10 (Ray's default 15 starves them next to the tests): the Ray
+    run, whose own tests are few and which can use both cores alone, takes what the others leave,
+    so the smoke runs and the many tests that need them come first."""
 
-    os.environ["RAY_worker_niceness"] = "0"  # read by the raylets the cluster starts
-    nodes = Cluster(initialize_head=True, head_node_args={"num_cpus": 1, "object_store_memory": 300 * 2**20})
-    nodes.add_node(num_cpus=1, object_store_memory=300 * 2**20)
-    nodes.wait_for_nodes()
-    yield nodes
-    ray.shutdown()
-    nodes.shutdown()
+    def __init__(self, tmp_path_factory, needed: list[str]):
+        self.folder, self.nodes = shared_folder(tmp_path_factory), None
+        if "ray_smoke" in needed:
+            from ray.cluster_utils import Cluster
+
+            os.environ["RAY_worker_niceness"] = "10"  # read by the raylets the cluster starts
+            self.nodes = Cluster(initialize_head=True, head_node_args={"num_cpus": 1, "object_store_memory": 300 * 2**20})
+            self.nodes.add_node(num_cpus=1, object_store_memory=300 * 2**20)
+            self.nodes.wait_for_nodes()
+            _publish(self.folder / "cluster.json", {"result": self.nodes.address})
+        self.pool = ThreadPoolExecutor(max(1, len(needed)))
+        for name in needed:
+            self.pool.submit(self._make, name, tmp_path_factory.mktemp(name))
+
+    def _make(self, name: str, folder: Path):
+        try:
+            run, detail = RUNS[name](folder, self.nodes)
+            _publish(self.folder / f"{name}.json", {"result": [str(run), detail]})
+        except BaseException:  # noqa: BLE001 - the waiting test reports it
+            _publish(self.folder / f"{name}.json", {"error": traceback.format_exc()})
+
+    def close(self):
+        self.pool.shutdown(wait=True)
+        if self.nodes is not None:
+            import ray
+
+            ray.shutdown()
+            self.nodes.shutdown()
+
+
+def shared_folder(tmp_path_factory) -> Path:
+    """The session's folder that the owner and every xdist worker see (a worker's base is inside it)."""
+    base = tmp_path_factory.getbasetemp()
+    return base.parent if os.environ.get("PYTEST_XDIST_WORKER") else base
+
+
+def _publish(path: Path, payload: dict):
+    tmp = path.with_suffix(".tmp")
+    tmp.write_text(json.dumps(payload))
+    tmp.rename(path)
+
+
+def _wait_for(path: Path):
+    while not path.is_file():
+        time.sleep(1)
+    payload = json.loads(path.read_text())
+    if "error" in payload:
+        pytest.fail(f"{path.stem} failed:\n{payload['error']}", pytrace=False)
+    return payload["result"]
 
 
 def _last_run_needed(item) -> int:
@@ -111,30 +163,56 @@ def _last_run_needed(item) -> int:
     return max((1 + list(RUNS).index(name) for name in item.fixturenames if name in RUNS), default=0)
 
 
-def pytest_collection_modifyitems(items):
+def pytest_collection_modifyitems(session, config, items):
     """Modules that need no benchmark run first, so that the runs cook meanwhile, then by the runs they
     need (the Dave-2 run, the shortest, first); a module's tests stay together and in order (its
-    module fixtures are made once)."""
+    module fixtures are made once). An xdist worker leaves the names of the runs needed for the
+    controller, which makes them."""
     rank = {}
     for item in items:
         rank[item.module] = max(rank.get(item.module, 0), _last_run_needed(item))
     items.sort(key=lambda item: rank[item.module])
+    config.stash[NEEDED] = sorted({name for item in items for name in item.fixturenames if name in RUNS})
+    if os.environ.get("PYTEST_XDIST_WORKER"):
+        _publish(shared_folder(config._tmp_path_factory) / "needed.json", {"result": config.stash[NEEDED]})
+
+
+NEEDED, OWNER = pytest.StashKey[list](), pytest.StashKey[BenchmarkRuns]()
+
+
+@pytest.hookimpl(optionalhook=True)
+def pytest_xdist_node_collection_finished(node, ids):
+    """xdist's controller: the first worker has collected; make the runs its tests need."""
+    config = node.config
+    if OWNER not in config.stash and not config.option.collectonly:
+        needed = _wait_for(shared_folder(config._tmp_path_factory) / "needed.json")
+        config.stash[OWNER] = BenchmarkRuns(config._tmp_path_factory, needed)
+
+
+def pytest_sessionfinish(session):
+    if (owner := session.config.stash.get(OWNER, None)) is not None:
+        owner.close()
 
 
 @pytest.fixture(scope="session", autouse=True)
 def benchmark_runs(request, tmp_path_factory):
-    """The runs this session's tests need, started now, each in its own thread."""
-    needed = sorted({name for item in request.session.items for name in item.fixturenames if name in RUNS})
-    cluster = request.getfixturevalue("cluster") if "ray_smoke" in needed else None
-    folders = {name: tmp_path_factory.mktemp(name) for name in needed}
-    with ThreadPoolExecutor(max(1, len(needed))) as pool:
-        yield {name: pool.submit(RUNS[name], folders[name], cluster=cluster) for name in needed}
+    """Without xdist this process owns the session: the runs its tests need start now."""
+    if not os.environ.get("PYTEST_XDIST_WORKER") and OWNER not in request.config.stash:
+        request.config.stash[OWNER] = BenchmarkRuns(tmp_path_factory, request.config.stash.get(NEEDED, []))
+
+
+@pytest.fixture(scope="session")
+def cluster(benchmark_runs, tmp_path_factory):
+    """The fake two-node Ray cluster on this machine (one CPU per node) that the Ray run used."""
+    pytest.importorskip("ray")
+    return SimpleNamespace(address=_wait_for(shared_folder(tmp_path_factory) / "cluster.json"))
 
 
 def _waiting_for(name):
     @pytest.fixture(name=name, scope="session")
-    def run(benchmark_runs):
-        return benchmark_runs[name].result()
+    def run(benchmark_runs, tmp_path_factory):
+        run, detail = _wait_for(shared_folder(tmp_path_factory) / f"{name}.json")
+        return Path(run), detail
 
     run.__doc__ = RUNS[name].__doc__
     return run

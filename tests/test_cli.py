@@ -2,6 +2,7 @@
 
 import json
 import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -20,6 +21,18 @@ def marmot(*args, cwd=None):
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     proc = subprocess.run([sys.executable, "-m", "marmot_hub.cli", *args], capture_output=True, text=True, cwd=cwd, env=env)
     return proc.returncode, proc.stdout, proc.stderr
+
+
+def marmot_in_process(capfd, *args):
+    """The same entry point called in this process, for the many error cases: (exit status, stdout,
+    stderr) as `marmot` gives them, without a fresh interpreter importing torch for each (7 s)."""
+    capfd.readouterr()
+    try:
+        status = main(list(args))
+    except SystemExit as exc:  # argparse's own errors
+        status = exc.code
+    out, err = capfd.readouterr()
+    return status, out, err
 
 
 def error_line(stderr: str) -> str:
@@ -71,10 +84,13 @@ def test_same_seed_identical_files_other_seed_different(smoke_run, tmp_path):
 def test_existing_output_is_refused_unless_overwrite(smoke_run, tmp_path):
     status, _, err = marmot("record", "--preset", "smoke", "--out", str(smoke_run))
     assert status == 2 and "exists" in error_line(err)
-    out = tmp_path / "again"
-    assert main(["record", "--preset", "smoke", "--out", str(out), "--seed", "1"]) == 0
+    out = tmp_path / "again"  # a finished recording, one of its files cut short and a stranger beside them
+    shutil.copytree(smoke_run, out)
+    cut = next(iter(sorted(out.glob("datasets/*/data/**/*.parquet"))))
+    cut.write_bytes(cut.read_bytes()[:100])
+    (out / "datasets" / "training-train-1" / "stale.txt").write_text("from an older run")
     assert main(["record", "--preset", "smoke", "--out", str(out), "--seed", "1", "--overwrite"]) == 0
-    assert parquet_bytes(out) == parquet_bytes(smoke_run)
+    assert parquet_bytes(out) == parquet_bytes(smoke_run) and not (out / "datasets" / "training-train-1" / "stale.txt").exists()
 
 
 def test_resume_completes_an_interrupted_recording(smoke_run, tmp_path):
@@ -114,10 +130,10 @@ def test_drive_expert_json():
     (["supervise", "--run", "{tmp}/no-run"], "no such run folder"),
     (["supervise", "--run", "{tmp}", "--scales", "0,1"], "expected comma-separated positive multiples"),
 ])
-def test_bad_input_exits_2_with_one_line(tmp_path, args, needle):
+def test_bad_input_exits_2_with_one_line(tmp_path, capfd, args, needle):
     (tmp_path / "bad.yaml").write_text("training:\n  circuits: [moon]\n")
     (tmp_path / "badcal.yaml").write_text("calibration:\n  placements: [bend]\n")
-    status, _, err = marmot(*[a.format(tmp=tmp_path) for a in args])
+    status, _, err = marmot_in_process(capfd, *[a.format(tmp=tmp_path) for a in args])
     assert status == 2
     assert needle in error_line(err)
 

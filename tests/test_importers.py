@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from marmot_hub.datasets import read_episodes, read_frames
-from test_cli import error_line, marmot
+from test_cli import error_line, marmot, marmot_in_process
 
 
 def _jpeg(path, value, size=(160, 120)):
@@ -58,10 +58,10 @@ def test_zenodo_fixture_imports_in_frame_order_with_labels_and_flags(tmp_path):
     (lambda f: (f / "120320231015-img7.jpg").write_bytes(b"not a jpeg"), "does not decode"),
     (lambda f: (f / "frame.jpg").write_bytes(b""), "frame name does not match"),
 ])
-def test_bad_zenodo_fixtures_give_one_line_errors_and_no_output(tmp_path, breakage, needle):
+def test_bad_zenodo_fixtures_give_one_line_errors_and_no_output(tmp_path, capfd, breakage, needle):
     src = make_zenodo(tmp_path / "zenodo")
     breakage(src / "circuit-1" / "data_good.group1")
-    code, _, err = marmot("import", "marmot-zenodo", str(src), "--out", str(tmp_path / "out"))
+    code, _, err = marmot_in_process(capfd, "import", "marmot-zenodo", str(src), "--out", str(tmp_path / "out"))
     assert code == 2 and needle in error_line(err)
     assert not any(p.name.startswith("nominal") for p in (tmp_path / "out").iterdir())
 

@@ -2,7 +2,9 @@
 
 The `passes` dropout masks are drawn once per episode from its seed and shared by all its frames:
 every frame still gets `passes` differently thinned networks, and a frame scores the same online
-and in a batch (masks drawn per forward pass would depend on the batch size). The 16 passes run
+and in a batch (masks drawn per forward pass would depend on the batch size). What comes before the
+first dropout layer sees the same input in every pass, so it runs once and its output is repeated
+there (a third of the cost of a Dave-2 pass, a fifth of a LeoRover one). The 16 passes run
 in bf16 where the CPU has bf16 units: 1.5x faster, and the scores of an episode correlate with
 fp32 ones at 0.99999 (the spread between passes is far above bf16's rounding; MR scores, small
 differences of nearly equal outputs, stay in fp32).
@@ -27,7 +29,7 @@ class MCDropout(Monitor):
             raise ValueError("MCDropout: the model has no dropout layers")
         for module in dropouts:
             module.register_forward_hook(self._thin)
-        self._active = False
+        self._active = self._repeated = False
 
     def start_episode(self, seed: int = 0) -> None:
         self._generator.manual_seed(seed)
@@ -36,6 +38,8 @@ class MCDropout(Monitor):
     def _thin(self, module, inputs, output):
         if not self._active:
             return output
+        if not self._repeated:  # the first dropout of this forward: from here on, one copy per pass
+            output, self._repeated = output.repeat(self.passes, *[1] * (output.dim() - 1)), True
         shape = output.shape[1:]
         if module not in self._masks:
             keep = 1 - module.p
@@ -49,10 +53,10 @@ class MCDropout(Monitor):
     def _score_chunk(self, frames):
         masks = self.model.preprocess(frames)
         self.model.eval()
-        self._active = True
+        self._active, self._repeated = True, False
         try:
             with torch.autocast("cpu", torch.bfloat16, enabled=bf16_supported()):
-                steering = self.model(masks.repeat(self.passes, 1, 1, 1))[:, self.model.steering_index].reshape(self.passes, len(frames))
+                steering = self.model(masks)[:, self.model.steering_index].reshape(self.passes, len(frames))
         finally:
             self._active = False
         return steering.float().std(dim=0, unbiased=False).numpy().astype(np.float64)
