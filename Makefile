@@ -28,7 +28,7 @@ demo: $(STAMP)
 	$(VENV)/bin/marmot benchmark --preset quick --out runs/quick
 
 test: $(STAMP)
-	$(PY) -m pytest -q -n 2 --dist loadfile
+	$(PY) -m pytest -q -n 2 --dist loadfile --no-loadscope-reorder
 
 clean:
 	rm -rf runs/ .pytest_cache

@@ -110,22 +110,26 @@ class BenchmarkRuns:
     def __init__(self, tmp_path_factory, needed: list[str]):
         self.folder, self.nodes = shared_folder(tmp_path_factory), None
         if "ray_smoke" in needed:
-            from ray.cluster_utils import Cluster
-
-            os.environ["RAY_worker_niceness"] = "10"  # read by the raylets the cluster starts
-            self.nodes = Cluster(initialize_head=True, head_node_args={"num_cpus": 1, "object_store_memory": 300 * 2**20})
-            self.nodes.add_node(num_cpus=1, object_store_memory=300 * 2**20)
-            self.nodes.wait_for_nodes()
-            _publish(self.folder / "cluster.json", {"result": self.nodes.address})
+            self._publish_outcome("cluster", self._start_cluster)
         self.pool = ThreadPoolExecutor(max(1, len(needed)))
         for name in needed:
-            self.pool.submit(self._make, name, tmp_path_factory.mktemp(name))
+            folder = tmp_path_factory.mktemp(name)
+            self.pool.submit(self._publish_outcome, name, lambda make=RUNS[name], folder=folder: make(folder, self.nodes))
 
-    def _make(self, name: str, folder: Path):
+    def _start_cluster(self) -> str:
+        from ray.cluster_utils import Cluster
+
+        os.environ["RAY_worker_niceness"] = "10"  # read by the raylets the cluster starts
+        self.nodes = Cluster(initialize_head=True, head_node_args={"num_cpus": 1, "object_store_memory": 300 * 2**20})
+        self.nodes.add_node(num_cpus=1, object_store_memory=300 * 2**20)
+        self.nodes.wait_for_nodes()
+        return self.nodes.address
+
+    def _publish_outcome(self, name: str, make):
         try:
-            run, detail = RUNS[name](folder, self.nodes)
-            _publish(self.folder / f"{name}.json", {"result": [str(run), detail]})
-        except BaseException:  # noqa: BLE001 - the waiting test reports it
+            result = make()
+            _publish(self.folder / f"{name}.json", {"result": result if isinstance(result, str) else [str(result[0]), result[1]]})
+        except BaseException:  # noqa: BLE001 - the test waiting for it reports it
             _publish(self.folder / f"{name}.json", {"error": traceback.format_exc()})
 
     def close(self):
@@ -184,9 +188,9 @@ NEEDED, OWNER = pytest.StashKey[list](), pytest.StashKey[BenchmarkRuns]()
 def pytest_xdist_node_collection_finished(node, ids):
     """xdist's controller: the first worker has collected; make the runs its tests need."""
     config = node.config
-    if OWNER not in config.stash and not config.option.collectonly:
-        needed = _wait_for(shared_folder(config._tmp_path_factory) / "needed.json")
-        config.stash[OWNER] = BenchmarkRuns(config._tmp_path_factory, needed)
+    needed = shared_folder(config._tmp_path_factory) / "needed.json"  # written while the worker collected
+    if OWNER not in config.stash and not config.option.collectonly and needed.is_file():
+        config.stash[OWNER] = BenchmarkRuns(config._tmp_path_factory, json.loads(needed.read_text())["result"])
 
 
 def pytest_sessionfinish(session):

@@ -1,13 +1,14 @@
 """MC Dropout (Gal & Ghahramani 2016): the standard deviation of the steering over stochastic passes.
 
-The `passes` dropout masks are drawn once per episode from its seed and shared by all its frames:
-every frame still gets `passes` differently thinned networks, and a frame scores the same online
-and in a batch (masks drawn per forward pass would depend on the batch size). What comes before the
-first dropout layer sees the same input in every pass, so it runs once and its output is repeated
-there (a third of the cost of a Dave-2 pass, a fifth of a LeoRover one). The 16 passes run
-in bf16 where the CPU has bf16 units: 1.5x faster, and the scores of an episode correlate with
-fp32 ones at 0.99999 (the spread between passes is far above bf16's rounding; MR scores, small
-differences of nearly equal outputs, stay in fp32).
+The passes (the model config's `mc_passes`: the paper's 16 unless a recipe says otherwise) draw
+their dropout masks once per episode from its seed and share them over all its frames: every frame
+still gets `passes` differently thinned networks, and a frame scores the same online and in a
+batch (masks drawn per forward pass would depend on the batch size). What comes before the first
+dropout layer sees the same input in every pass, so it runs once and its output is repeated there
+(a third of the cost of a Dave-2 pass, a fifth of a LeoRover one). The passes run in bf16 where
+the CPU has bf16 units: 1.5x faster, and the scores of an episode correlate with fp32 ones at
+0.99999 (the spread between passes is far above bf16's rounding; MR scores, small differences of
+nearly equal outputs, stay in fp32).
 """
 
 import numpy as np
@@ -21,8 +22,8 @@ from marmot_hub.monitors.base import Monitor
 class MCDropout(Monitor):
     name = "MCDropout"
 
-    def __init__(self, model, passes: int = 16):
-        self.model, self.passes = model, passes
+    def __init__(self, model, passes: int | None = None):
+        self.model, self.passes = model, passes or model.config.mc_passes
         self._masks, self._generator = {}, torch.Generator()
         dropouts = [m for m in model.modules() if isinstance(m, nn.Dropout)]
         if not dropouts:

@@ -9,7 +9,7 @@ from huggingface_hub import ModelCard, ModelCardData
 DESCRIPTIONS = {
     "driving": "The original driving model of the case study in the MarMot benchmark.",
     "ensemble_member": "A member of the Ensemble monitor: the driving model retrained with another seed and split.",
-    "mcdropout": "The driving model with dropout between all layers, sampled 16 times by the MC Dropout monitor.",
+    "mcdropout": "The driving model with dropout between all layers, sampled {config.mc_passes} times by the MC Dropout monitor.",
     "mutant": "A DeepCrime mutant of the driving model: a faulty model whose closed-loop drives are internal anomalies.",
     "autoencoder": "A SelfOracle autoencoder: its reconstruction error on the camera frame is the monitor's score.",
 }
@@ -27,7 +27,7 @@ def write_card(folder: Path, spec, result, preset: str, sources: list[dict], cas
         data,
         template_path=case.card_template(spec.config.architecture),
         name=spec.name,
-        description=DESCRIPTIONS[spec.role],
+        description=DESCRIPTIONS[spec.role].format(config=spec.config),
         spec=spec,
         config=vars(spec.config),
         fit=vars(spec.fit),

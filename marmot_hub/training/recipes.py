@@ -32,11 +32,17 @@ class EnsembleRecipe:
 
 @dataclass
 class MCDropoutRecipe:
-    """A driving model with dropout between all layers, sampled at inference."""
+    """A driving model with dropout between all layers, sampled `passes` times at inference (the
+    paper: 16; the number travels in the model's config, so every user of the model samples alike)."""
 
     dropout: float = 0.1
+    passes: int = 16
     augment_fraction: float = 0.0
     fit: FitConfig = field(default_factory=FitConfig)
+
+    def config_changes(self) -> dict:
+        """What makes a driving model's config this recipe's MC-dropout variant."""
+        return {"dropout": self.dropout, "mc_dropout": True, "mc_passes": self.passes}
 
 
 @dataclass

@@ -25,7 +25,7 @@ from marmot_hub.models import ModelIndex, build_model
 from marmot_hub.training.augment import driving_augment, selforacle_augment
 from marmot_hub.training.cards import write_card
 from marmot_hub.training.mutations import AUTO, Mutation, apply_mutation
-from marmot_hub.training.recipes import load_recipe
+from marmot_hub.training.recipes import MCDropoutRecipe, load_recipe
 from marmot_hub.training.trainer import FitConfig, FitResult, fit
 
 
@@ -65,7 +65,7 @@ def plan_zoo(preset: str, case) -> list[ModelSpec]:
     driving, ensemble, mcdropout = recipe["driving"], recipe["ensemble"], recipe["mcdropout"]
     mutants, selforacle = recipe["mutants"], recipe["selforacle"]
     original, config = case.driving_model, case.driving_config()
-    mc_config = case.driving_config(dropout=mcdropout.dropout, mc_dropout=True)
+    mc_config = case.driving_config(**mcdropout.config_changes())
     specs = [ModelSpec(original, "driving", "driving", config, driving.fit, model_seed(original), augment=driving.augment_fraction)]
     for i in range(1, ensemble.members + 1):
         name = f"{original}-ensemble-{i}"
@@ -76,7 +76,7 @@ def plan_zoo(preset: str, case) -> list[ModelSpec]:
     for mutant_set, mutations in (("misbehaving", mutants.misbehaving), ("non_misbehaving", mutants.non_misbehaving)):
         for mutation in mutations:
             if mutation.parameter != AUTO:  # `auto` ones come from the mutant search
-                specs += mutant_specs(mutation, mutant_set, mutants, case, mcdropout=mutants.mcdropout, dropout=mcdropout.dropout)
+                specs += mutant_specs(mutation, mutant_set, mutants, case, mcdropout=mcdropout if mutants.mcdropout else None)
     for kind in selforacle.kinds:
         for s in range(1, selforacle.seeds + 1):
             name = f"selforacle-{kind.lower()}" + (f"-{s}" if selforacle.seeds > 1 else "")
@@ -85,16 +85,16 @@ def plan_zoo(preset: str, case) -> list[ModelSpec]:
     return specs
 
 
-def mutant_specs(mutation: Mutation, mutant_set: str | None, recipe, case, *, seeds: bool = True, mcdropout: bool = False,
-                 dropout: float = 0.1) -> list[ModelSpec]:
+def mutant_specs(mutation: Mutation, mutant_set: str | None, recipe, case, *, seeds: bool = True,
+                 mcdropout: MCDropoutRecipe | None = None) -> list[ModelSpec]:
     """The models of one mutant configuration: its seeds and (optionally) its MC-dropout counterpart."""
     group, specs = f"mutant-{mutation.slug}", []
     for k in range(1, recipe.models_per_config + 1 if seeds else 1):
         specs.append(ModelSpec(f"{group}-{k}", "mutant", "mutants", mutation.configure(case.driving_config()), recipe.fit,
                                model_seed(f"{group}-{k}"), group, mutation, mutant_set, recipe.augment_fraction))
-    if mcdropout:
+    if mcdropout is not None:
         specs.append(ModelSpec(f"{group}-mcdropout", "mcdropout", "mutants",
-                               mutation.configure(case.driving_config(dropout=dropout, mc_dropout=True)),
+                               mutation.configure(case.driving_config(**mcdropout.config_changes())),
                                recipe.fit, model_seed(f"{group}-mcdropout"), group, mutation, mutant_set, recipe.augment_fraction))
     return specs
 

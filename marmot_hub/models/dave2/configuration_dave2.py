@@ -12,6 +12,7 @@ class Dave2Config:
     activation: str = "elu"  # of every hidden layer (ThirdEye's MC-dropout model: relu)
     dropout: float = 0.05  # after the last convolution
     mc_dropout: bool = False  # dropout after every hidden layer, sampled at inference by MC Dropout
+    mc_passes: int = 16  # the stochastic passes MC Dropout samples (ThirdEye: 16)
     # DeepCrime's network mutations, by the Keras model's layer index (0 the normalising Lambda,
     # 1-5 the convolutions, 6 the dropout, 7 flatten, 8-10 the hidden dense layers)
     layer_activation: dict[str, str] = field(default_factory=dict)  # layer -> activation (ACH)

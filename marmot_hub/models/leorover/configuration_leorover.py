@@ -10,3 +10,4 @@ class LeoRoverConfig:
     hsv_high: list[int] = field(default_factory=lambda: [35, 255, 255])
     dropout: float = 0.1  # after each dense layer
     mc_dropout: bool = False  # dropout between all layers, sampled at inference by MC Dropout
+    mc_passes: int = 16  # the stochastic passes MC Dropout samples (paper: 16)
