@@ -151,7 +151,7 @@ def search_mutants(run: Path, preset: str, evaluation, case, seed: int = 0, exec
                  for e in index.entries])
     if recipe.mcdropout:
         specs = [s for r in results for s in mutant_specs(Mutation(r["operator"], r["parameter"]), r["role"], recipe, case,
-                                                           seeds=False, mcdropout=True, dropout=mcdropout.dropout)]
+                                                           seeds=False, mcdropout=mcdropout)]
         train_models(specs, preset, run, case, desc="mutant mc-dropout", executor=executor)
     file.update(mutants=results)
     release_training_set()
