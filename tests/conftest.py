@@ -127,8 +127,7 @@ class BenchmarkRuns:
 
     def _publish_outcome(self, name: str, make):
         try:
-            result = make()
-            _publish(self.folder / f"{name}.json", {"result": result if isinstance(result, str) else [str(result[0]), result[1]]})
+            _publish(self.folder / f"{name}.json", {"result": make()})
         except BaseException:  # noqa: BLE001 - the test waiting for it reports it
             _publish(self.folder / f"{name}.json", {"error": traceback.format_exc()})
 
@@ -149,7 +148,7 @@ def shared_folder(tmp_path_factory) -> Path:
 
 def _publish(path: Path, payload: dict):
     tmp = path.with_suffix(".tmp")
-    tmp.write_text(json.dumps(payload))
+    tmp.write_text(json.dumps(payload, default=str))  # a run's folder as its path
     tmp.rename(path)
 
 

@@ -22,8 +22,8 @@ from marmot_hub.monitors.base import Monitor
 class MCDropout(Monitor):
     name = "MCDropout"
 
-    def __init__(self, model, passes: int | None = None):
-        self.model, self.passes = model, passes or model.config.mc_passes
+    def __init__(self, model):
+        self.model, self.passes = model, model.config.mc_passes
         self._masks, self._generator = {}, torch.Generator()
         dropouts = [m for m in model.modules() if isinstance(m, nn.Dropout)]
         if not dropouts:
