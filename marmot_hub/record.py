@@ -103,7 +103,7 @@ def load_preset(name: str, case) -> DatasetPreset:
         raise MarmotError(f"{path}: unreadable preset ({one_line(exc)})") from None
     preset = decode_config(DatasetPreset, data, f"{path}: invalid preset")
     _check_preset(preset, path, case.world)
-    preset.calibration.check(str(path))
+    preset.calibration.check(str(path), case.world)
     return preset
 
 
@@ -129,6 +129,8 @@ def _check_preset(preset: DatasetPreset, path: Path, world) -> None:
             try:
                 if setting.split(":")[0] == AUTO:
                     world.environmental(kind)
+                    if kind not in world.calibrated_kinds:
+                        raise MarmotError(f"{spec!r}: {kind} has no intensity to calibrate")
                     if setting.split(":")[1:] not in ([], ["curve"], ["straight"]):
                         raise MarmotError(f"{spec!r}: expected {kind}:auto[:curve|:straight]")
                 else:

@@ -26,8 +26,8 @@ def test_every_output_is_there_and_well_formed(dave2_smoke):
     assert all(f"{stage:>12}:" in out for stage in ("record", "train", "calibrate", "mutate", "evalrecord", "score", "evaluate"))
     episodes = pd.read_parquet(run / "episodes.parquet")
     assert set(episodes["group"]) == {"nominal", "external_environmental", "internal"}
-    assert set(episodes.loc[episodes["group"] == "internal", "anomaly"]) == {"RAW", "ACH", "RCD", "TCL", "LCH"}
-    assert (episodes["group"] == "internal").sum() == 18
+    assert set(episodes.loc[episodes["group"] == "internal", "anomaly"]) == {"RAW", "ACH", "RCD", "TCL", "LCH", "TRD"}
+    assert (episodes["group"] == "internal").sum() == 18 + 1  # ThirdEye's 18 and the mutant search's one
     assert all(list(f) == sorted(f) and (len(f) > 0) == m for f, m in zip(episodes["oob_frames"], episodes["misbehaved"]))
     for root in sorted((run / "datasets").iterdir()):
         info = json.loads((root / "meta" / "info.json").read_text())
@@ -53,6 +53,28 @@ def test_every_output_is_there_and_well_formed(dave2_smoke):
     assert "**Not scored**" in report and "Ensemble, MCDropout on lake / Internal" in report
     for name in ("reaction_external_environmental.png", "reaction_internal.png", "nominal_scores.png", "roc_pr_lake.png"):
         assert (run / "plots" / name).is_file() and f"plots/{name}" in report
+
+
+def test_weather_calibrated_and_mutants_searched_at_the_frontier_are_driven_and_reported(dave2_smoke):
+    """The smoke preset calibrates fog over ThirdEye's 10..100 % and drives `fog:auto` for each set
+    calibration found an intensity for (a probe lap either leaves the road or not: one set at least);
+    its mutant search probes TRD at its strongest, which one lap a side cannot kill."""
+    run, _ = dave2_smoke
+    calibration = json.loads((run / "calibration.json").read_text())
+    assert {p["search"] for p in calibration["probes"]} == {"anomaly:fog:lake", "mutant:original", "mutant:TRD"}
+    [trd] = calibration["mutants"]
+    assert (trd["operator"], trd["parameter"], trd["role"], trd["killed"], trd["laps"]) == ("TRD", 0.95, "non_misbehaving", False, 1)
+    index = json.loads((run / "models" / "index.json").read_text())
+    assert [e["mutant_set"] for e in index if e.get("operator") == "TRD"] == ["non_misbehaving"]
+    assert "Mutant search" in (run / "models" / trd["models"][0] / "README.md").read_text()
+    assert all(10 <= p["value"] <= 100 and p["group"] == "external_environmental"
+               for p in calibration["probes"] if p["search"].startswith("anomaly:"))
+    found = calibration["anomalies"]
+    assert found and all((a["kind"], a["group"], a["placement"]) == ("fog", "external_environmental", None) for a in found)
+    episodes = pd.read_parquet(run / "episodes.parquet")
+    fog = episodes[episodes["anomaly"] == "fog"]
+    assert sorted(zip(fog["target"], fog["severity"])) == sorted([("misbehaving", "100")] + [(a["role"], a["setting"]) for a in found])
+    assert "## Frontier (calibration and mutant search)" in (run / "report.md").read_text() and (run / "plots" / "frontier.png").is_file()
 
 
 def test_metrics_are_recomputed_from_the_two_tables_alone(dave2_smoke):

@@ -5,7 +5,9 @@ from math import comb
 import numpy as np
 import pytest
 
+from marmot_hub.errors import MarmotError
 from marmot_hub.frontier import Bisection, frontier_intensities, killed, one_sided_fisher
+from marmot_hub.record import Drive, EvaluationRecording
 
 
 def test_fisher_against_hand_computed_tails():
@@ -85,7 +87,7 @@ def test_probe_laps_stop_once_the_verdict_cannot_change():
 
 def test_placements_find_the_sharpest_curve_and_the_straightest_stretch():
     from marmot_hub.case_studies import get_case_study
-    from marmot_hub.frontier.calibration import placement_position
+    from marmot_hub.sim.environment import placement_position
     from marmot_hub.sim.circuits import SPACING
     from marmot_hub.sim.environment import VIEW_AHEAD
 
@@ -97,6 +99,45 @@ def test_placements_find_the_sharpest_curve_and_the_straightest_stretch():
             seen = round((placement_position(circuit, 0.8, placement) * circuit.length - VIEW_AHEAD) / SPACING)
             bend[placement] = np.abs(circuit.curvature[np.arange(seen, seen + 200) % len(circuit.curvature)]).mean()
         assert bend["curve"] > 1.5 * bend["straight"], bend  # circuit-1 bends everywhere: no true straight
+
+
+def test_each_world_says_what_calibration_searches():
+    """The lab searches its 13 corruptions and 7 environmental kinds at placements; the road world
+    has no image filters and calibrates rain, fog and snow over ThirdEye's 10..100 %, for the whole
+    run (the day/night cycle has no intensity)."""
+    from marmot_hub.case_studies import get_case_study
+    from marmot_hub.frontier.calibration import CalibrationConfig, anomaly_searches
+
+    lab = get_case_study("leorover").world
+    searches = anomaly_searches(CalibrationConfig(), ["circuit-1"], lab)
+    assert sum(s.group == "external_filter" for s in searches) == 13
+    assert {s.placement for s in searches if s.group == "external_environmental"} == {"curve", "straight"}
+    fog = next(s for s in searches if s.kind == "fog")
+    assert (fog.weak, fog.strong, fog.setting(6.5)) == (0.0, 10.0, "6.5")
+    fork = next(s for s in searches if s.kind == "fork")
+    assert (fork.strong, fork.setting(0.5)) == (1.0, f"0.5:{fork.position:g}:{fork.side}")
+
+    road = get_case_study("dave2").world
+    searches = anomaly_searches(CalibrationConfig(), ["lake"], road)
+    assert [(s.key, s.weak, s.strong, s.setting(55.0)) for s in searches] == [
+        (f"anomaly:{kind}:lake", 10.0, 100.0, "55") for kind in ("rain", "fog", "snow")]
+    drive = road.probe_scenario(EvaluationRecording(circuits=["lake"]), Drive("external_environmental", "lake", "dave2",
+                                "misbehaving", "fog", "55"), np.random.default_rng(0), 0.25)
+    assert (drive.laps, drive.weather.kind, drive.weather.intensity) == (0.25, "fog", 55.0)
+    for bad in (CalibrationConfig(environmental=["daynight"]), CalibrationConfig(corruptions=["fog"])):
+        with pytest.raises(MarmotError, match="calibration.(environmental|corruptions): unknown"):
+            bad.check("dave2 preset", road)
+
+
+def test_auto_on_a_kind_without_intensity_is_refused(tmp_path):
+    from marmot_hub.case_studies import get_case_study
+    from marmot_hub.record import load_preset
+
+    case = get_case_study("dave2")
+    text = case.preset_file("smoke").read_text().replace("misbehaving: [fog:100,", "misbehaving: [daynight:auto, fog:100,")
+    (tmp_path / "p.yaml").write_text(text)
+    with pytest.raises(MarmotError, match="daynight has no intensity to calibrate"):
+        load_preset(str(tmp_path / "p.yaml"), case)
 
 
 def test_auto_settings_come_from_calibration_or_are_not_driven():
@@ -142,7 +183,7 @@ def test_searched_mutants_are_left_to_the_search_and_every_preset_loads():
 
     case = get_case_study("leorover")
     for preset in case.presets:
-        load_preset(preset, case).calibration.check(preset)
+        load_preset(preset, case).calibration.check(preset, case.world)
         recipe = load_recipe("mutants", preset, case)
         planned = {(s.mutation.operator, s.mutation.parameter) for s in plan_zoo(preset, case) if s.mutation}
         explicit = {(m.operator, m.parameter) for m in recipe.misbehaving + recipe.non_misbehaving if m.parameter != "auto"}

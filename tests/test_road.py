@@ -283,7 +283,7 @@ def test_record_and_train_dave2(dave2_smoke):
     mutants = {n for n in names if n.startswith("mutant-")}
     assert names - mutants == {"dave2", "dave2-ensemble-1", "dave2-ensemble-2", "dave2-mcdropout",
                                "selforacle-sae", "selforacle-dae", "selforacle-cae", "selforacle-vae"}
-    assert len(mutants) == 18 and "mutant-ach-softmax-1" in mutants and "mutant-rcd-1-1" in mutants
+    assert len(mutants) == 18 + 1 and "mutant-ach-softmax-1" in mutants and "mutant-rcd-1-1" in mutants  # + the search's TRD
     assert load_model(run / "models" / "mutant-ach-softmax-1").config.layer_activation == {"4": "softmax"}
     model = load_model(run / "models" / "dave2")
     data = TrainingSet(run)

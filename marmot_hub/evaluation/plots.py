@@ -117,7 +117,8 @@ def frontier_curves(calibration: dict, out: Path) -> Path:
     for p in calibration["probes"]:
         part = p["search"].split(":")
         if part[0] == "anomaly":
-            panel, label = (part[2], "environmental" if len(part) > 3 else "filter"), ":".join([part[1], *part[3:]])
+            group = p.get("group", "external_environmental" if len(part) > 3 else "external_filter")  # older probes: no group
+            panel, label = (part[2], group.removeprefix("external_")), ":".join([part[1], *part[3:]])
         elif part[1] != "original":
             panel, label = ("mutants", "parameter"), part[1]
         else:
@@ -132,7 +133,7 @@ def frontier_curves(calibration: dict, out: Path) -> Path:
             ax.plot(xs, ys, marker="o", ms=3, label=label, color=colors[label])
         ax.axhline(0.8, color="tab:red", ls=":", lw=1)
         ax.axhline(0.2, color="tab:green", ls=":", lw=1)
-        ax.set(title=" ".join(panel), xlabel="intensity (corruption severity; environmental 0-1)" if panel[0] != "mutants"
+        ax.set(title=" ".join(panel), xlabel="intensity (corruption severity; environmental 0-1; weather %)" if panel[0] != "mutants"
                else "mutation parameter", ylabel="OOB rate of probe laps", ylim=(-0.05, 1.05))
         ax.grid(alpha=0.3)
         ax.legend(fontsize=6, loc="center left", bbox_to_anchor=(1.0, 0.5))

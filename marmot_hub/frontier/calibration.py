@@ -1,19 +1,20 @@
 """`marmot calibrate`: the intensity of every anomaly kind at the frontier of the original model.
 
-For each evaluation circuit, each corruption and each environmental kind at each placement
-(the circuit's sharpest curve or its straightest stretch, and each side of the road where the
-kind has one), the original model drives
-seeded probe laps under the anomaly; a bisection over the intensity (corruption severity 0 to
-its cap, environmental intensity 0 to 1) finds the weakest intensity that makes it leave the road
+For each evaluation circuit, each corruption and each environmental kind at each placement the
+case study's world offers (the lab: the circuit's sharpest curve or its straightest stretch, and
+each side of the road where the kind has one; the road: weather holds everywhere), the original
+model drives seeded probe laps under the anomaly; a bisection over the intensity (corruption
+severity 0 to its cap, an environmental kind over the world's scale for it: 0 to 1 in the lab,
+ThirdEye's 10 to 100 % for weather) finds the weakest intensity that makes it leave the road
 in >= 80 % of the laps (misbehaving) and the strongest one probed where it does in <= 20 %
 (non-misbehaving). A probe is the evaluation drive itself (same start and jitter), cut to
-`probe_laps` of a lap with the corruption from its first frame: about the exposure of an
-evaluation drive, whose corruption starts 20 s into one lap.
+`probe_laps` of a lap with the anomaly from its first frame: about the exposure of an
+evaluation drive, whose corruption starts 20 s into one lap (weather holds from the start).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -23,9 +24,7 @@ from marmot_hub.errors import MarmotError
 from marmot_hub.executor import SERIAL, Executor, Task
 from marmot_hub.frontier.probes import CalibrationFile, probe_record, probe_seed, sample_laps
 from marmot_hub.frontier.search import MISBEHAVING_RATE, Bisection, frontier_intensities
-from marmot_hub.sim.corruptions import CORRUPTIONS, PAPER_LEVELS, max_severity
-from marmot_hub.sim.environment import ENVIRONMENTAL_KINDS, VIEW_AHEAD, EnvironmentalAnomaly
-from marmot_hub.sim.circuits import SPACING
+from marmot_hub.sim.corruptions import PAPER_LEVELS, max_severity
 from marmot_hub.sim.drivers import frame_by_frame
 
 PLACEMENTS = ("curve", "straight")
@@ -39,30 +38,26 @@ class CalibrationConfig:
     laps: int = 5  # seeded probe laps per intensity (fewer where the verdict is clear early)
     steps: int = 3  # bisection steps after the two ends
     probe_laps: float = 0.5  # lap fraction a probe drives
-    corruptions: list[str] = field(default_factory=lambda: list(CORRUPTIONS))
-    environmental: list[str] = field(default_factory=lambda: list(ENVIRONMENTAL_KINDS))
+    corruptions: list[str] | None = None  # None: every corruption of the case study's world
+    environmental: list[str] | None = None  # None: every environmental kind of the world that has an intensity
     placements: list[str] = field(default_factory=lambda: list(PLACEMENTS))
     sides: list[str] = field(default_factory=lambda: list(SIDES))  # searched for kinds with a side
 
-    def check(self, where: str) -> None:
-        for name, valid, given in (("corruptions", CORRUPTIONS, self.corruptions),
-                                   ("environmental", ENVIRONMENTAL_KINDS, self.environmental),
+    def kinds(self, world) -> tuple[list[str], list[str]]:
+        """(corruptions, environmental kinds) to calibrate in a world."""
+        return ([*world.corruption_kinds] if self.corruptions is None else self.corruptions,
+                [*world.calibrated_kinds] if self.environmental is None else self.environmental)
+
+    def check(self, where: str, world) -> None:
+        corruptions, environmental = self.kinds(world)
+        for name, valid, given in (("corruptions", world.corruption_kinds, corruptions),
+                                   ("environmental", world.calibrated_kinds, environmental),
                                    ("placements", PLACEMENTS, self.placements), ("sides", SIDES, self.sides)):
             bad = sorted(set(given) - set(valid))
             if bad:
-                raise MarmotError(f"{where}: calibration.{name}: unknown {bad}; valid: {', '.join(valid)}")
+                raise MarmotError(f"{where}: calibration.{name}: unknown {bad}; valid: {', '.join(valid) or 'none'}")
         if self.laps < 1 or not 0 < self.probe_laps <= 1:
             raise MarmotError(f"{where}: calibration: laps must be >= 1 and probe_laps in (0, 1]")
-
-
-def placement_position(circuit, length: float, placement: str) -> float:
-    """Lap fraction where an anomaly of `length` metres lies so that the road the rover drives
-    while it sees it (from VIEW_AHEAD before it to its end) is the circuit's sharpest curve (or its
-    straightest stretch)."""
-    window = max(1, int((length + VIEW_AHEAD) / SPACING))
-    bend = np.convolve(np.pad(np.abs(circuit.curvature), (0, window), mode="wrap"), np.ones(window) / window, "valid")
-    start = int(np.argmax(bend) if placement == "curve" else np.argmin(bend)) % len(circuit.curvature)
-    return round((start * SPACING + VIEW_AHEAD) / circuit.length % 1.0, 3)
 
 
 @dataclass(frozen=True)
@@ -75,31 +70,28 @@ class AnomalySearch:
     placement: str | None = None
     position: float | None = None
     side: str | None = None
+    weak: float = 0.0  # the intensities searched: weak .. strong (a corruption's cap)
+    strong: float = 1.0
 
     @property
     def key(self) -> str:
         return ":".join(str(p) for p in ("anomaly", self.kind, self.circuit, self.placement, self.side) if p is not None)
 
-    @property
-    def cap(self) -> float:
-        return max_severity(self.kind) if self.group == "external_filter" else 1.0
-
     def setting(self, intensity: float) -> str:
-        """The drive's severity field: a corruption's severity, or intensity:position:side."""
-        return f"{intensity:g}" if self.group == "external_filter" else f"{intensity:g}:{self.position:g}:{self.side or 'left'}"
+        """The drive's severity field: a corruption's severity or weather's intensity, or a placed
+        kind's intensity:position:side."""
+        return f"{intensity:g}" if self.position is None else f"{intensity:g}:{self.position:g}:{self.side or 'left'}"
 
 
 def anomaly_searches(cfg: CalibrationConfig, circuits: list[str], world) -> list[AnomalySearch]:
+    corruptions, environmental = cfg.kinds(world)
     searches = []
     for circuit in circuits:
-        searches += [AnomalySearch("external_filter", kind, circuit) for kind in cfg.corruptions]
-        track = world.circuit(circuit)
-        for kind in cfg.environmental:
-            length = EnvironmentalAnomaly(kind).length
-            sides = cfg.sides if ENVIRONMENTAL_KINDS[kind].sided else [None]
-            searches += [AnomalySearch("external_environmental", kind, circuit, placement,
-                                       placement_position(track, length, placement), side)
-                         for placement in cfg.placements for side in sides]
+        searches += [AnomalySearch("external_filter", kind, circuit, strong=max_severity(kind)) for kind in corruptions]
+        for kind in environmental:
+            weak, strong = world.intensity_range(kind)
+            searches += [AnomalySearch("external_environmental", kind, circuit, placement, position, side, weak, strong)
+                         for placement, position, side in world.placements(kind, circuit, cfg.placements, cfg.sides)]
     return searches
 
 
@@ -120,11 +112,12 @@ def calibrate_anomalies(run: Path, evaluation, cfg: CalibrationConfig, case, see
                              (case.name, str(models), original, evaluation, cfg.probe_laps, search, intensity,
                               probe_seed(seed, search.key, i)))
                         for i in range(cfg.laps)]
-                recorded[intensity] = probe_record(search.key, intensity, sample_laps(executor.map(laps), cfg.laps))
+                recorded[intensity] = probe_record(search.key, intensity, sample_laps(executor.map(laps), cfg.laps),
+                                                   group=search.group)
                 file.add_probe(recorded[intensity])
             return recorded[intensity]["oob_rate"]
 
-        Bisection(lambda x: rate(x) >= MISBEHAVING_RATE, 0.0, search.cap, cfg.steps).run()
+        Bisection(lambda x: rate(x) >= MISBEHAVING_RATE, search.weak, search.strong, cfg.steps).run()
         misbehaving, non_misbehaving = frontier_intensities({x: p["oob_rate"] for x, p in recorded.items()})
         for role, intensity in (("misbehaving", misbehaving), ("non_misbehaving", non_misbehaving)):
             if intensity is not None:
@@ -143,9 +136,7 @@ def drive_probe_lap(case_name: str, models: str, original: str, evaluation, prob
     world = get_case_study(case_name).world
     model = shared_model(Path(models) / original)
     drive = Drive(search.group, search.circuit, original, None, search.kind, search.setting(intensity))
-    scenario = world.evaluation_scenario(evaluation, drive, np.random.default_rng(lap_seed))
-    corruption = scenario.corruption and replace(scenario.corruption, onset_frame=0)
-    scenario = replace(scenario, laps=probe_laps, corruption=corruption)
+    scenario = world.probe_scenario(evaluation, drive, np.random.default_rng(lap_seed), probe_laps)
     return world.run_episode(scenario, world.model_driver(frame_by_frame(model)), lap_seed).oob_frame
 
 

@@ -56,6 +56,16 @@ def environmental(name: str, length: Callable[[float], float] = lambda intensity
     return wrap
 
 
+def placement_position(circuit: Circuit, length: float, placement: str) -> float:
+    """Lap fraction where an anomaly of `length` metres lies so that the road the rover drives
+    while it sees it (from VIEW_AHEAD before it to its end) is the circuit's sharpest curve
+    (placement "curve") or its straightest stretch ("straight")."""
+    window = max(1, int((length + VIEW_AHEAD) / SPACING))
+    bend = np.convolve(np.pad(np.abs(circuit.curvature), (0, window), mode="wrap"), np.ones(window) / window, "valid")
+    start = int(np.argmax(bend) if placement == "curve" else np.argmin(bend)) % len(circuit.curvature)
+    return round((start * SPACING + VIEW_AHEAD) / circuit.length % 1.0, 3)
+
+
 @dataclass(frozen=True)
 class EnvironmentalAnomaly:
     kind: str

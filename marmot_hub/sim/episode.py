@@ -6,7 +6,7 @@ perturbations, corruption noise) comes from one seeded generator, so a seed fixe
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from functools import lru_cache
 
 import numpy as np
@@ -15,7 +15,7 @@ from marmot_hub.errors import MarmotError, unknown
 from marmot_hub.sim.circuits import Circuit, CircuitSpec, get_circuit
 from marmot_hub.sim.corruptions import CORRUPTIONS, corrupt, max_severity
 from marmot_hub.sim.drivers import Driver, Expert, ExpertConfig, ModelDriver
-from marmot_hub.sim.environment import ENVIRONMENTAL_KINDS, EnvironmentalAnomaly, parse_environmental
+from marmot_hub.sim.environment import ENVIRONMENTAL_KINDS, EnvironmentalAnomaly, parse_environmental, placement_position
 from marmot_hub.sim.render import CameraConfig, Floor, Renderer
 from marmot_hub.sim.vehicle import RoverConfig, is_out_of_bounds, step
 
@@ -35,6 +35,7 @@ class LabWorld:
 
     state_names = STATE_NAMES
     weather_kinds = ()  # the lab has no weather
+    corruption_kinds = CORRUPTIONS
 
     @property
     def dt(self) -> float:
@@ -109,6 +110,29 @@ class LabWorld:
             start_heading=float(rng.uniform(-cfg.start_heading, cfg.start_heading)),
             corruption=corruption, environment=environment,
         )
+
+    @property
+    def calibrated_kinds(self) -> tuple[str, ...]:
+        """Environmental kinds with an intensity to calibrate: every one registered, also later."""
+        return tuple(ENVIRONMENTAL_KINDS)
+
+    @staticmethod
+    def intensity_range(kind: str) -> tuple[float, float]:
+        """The intensities calibration searches for an environmental kind: its whole scale."""
+        return 0.0, 1.0
+
+    def placements(self, kind: str, circuit: str, placements: list[str], sides: list[str]) -> list[tuple[str, float, str | None]]:
+        """Where calibration puts a kind, as (placement, lap position, side): the circuit's sharpest
+        curve and its straightest stretch, on each side of the road where the kind has one."""
+        track, length = self.circuit(circuit), EnvironmentalAnomaly(kind).length
+        return [(placement, placement_position(track, length, placement), side) for placement in placements
+                for side in (sides if ENVIRONMENTAL_KINDS[kind].sided else [None])]
+
+    def probe_scenario(self, cfg, drive, rng: np.random.Generator, laps: float) -> Scenario:
+        """A calibration probe: the evaluation drive cut to `laps`, its corruption from the first frame."""
+        scenario = self.evaluation_scenario(cfg, drive, rng)
+        corruption = scenario.corruption and replace(scenario.corruption, onset_frame=0)
+        return replace(scenario, laps=laps, corruption=corruption)
 
     @staticmethod
     def scenario_record(scenario: Scenario) -> dict:

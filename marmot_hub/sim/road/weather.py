@@ -15,6 +15,8 @@ import numpy as np
 from marmot_hub.errors import MarmotError
 
 WEATHER_KINDS = ("rain", "fog", "snow", "daynight")
+INTENSITY_KINDS = ("rain", "fog", "snow")  # the day/night cycle has no intensity
+INTENSITY_RANGE = (10.0, 100.0)  # % : ThirdEye's scale
 DAY_SECONDS = 60.0  # one day/night cycle (ThirdEye's simulator)
 CLEAR_VISIBILITY = 900.0  # m: the haze of a clear day
 

@@ -20,7 +20,7 @@ from marmot_hub.sim.road.car import KMH, CarConfig
 from marmot_hub.sim.road.drivers import RoadExpert, RoadExpertConfig
 from marmot_hub.sim.road.render import RoadRenderer, bake_ground
 from marmot_hub.sim.road.track import RoadTrack, RoadTrackSpec, get_track
-from marmot_hub.sim.road.weather import WEATHER_KINDS, Weather, parse_weather
+from marmot_hub.sim.road.weather import INTENSITY_KINDS, INTENSITY_RANGE, WEATHER_KINDS, Weather, parse_weather
 
 STATE_NAMES = ["x", "y", "yaw", "lap_progress", "cte", "heading_error", "speed", "steering_executed", "throttle"]
 SIDE_CAMERA_OFFSET = 0.8  # m: Udacity's left and right cameras either side of the centre one
@@ -52,6 +52,8 @@ class RoadWorld:
 
     state_names = STATE_NAMES
     weather_kinds = WEATHER_KINDS
+    corruption_kinds = ()  # ThirdEye's external anomalies are weather, in the world
+    calibrated_kinds = INTENSITY_KINDS
 
     @property
     def dt(self) -> float:
@@ -94,6 +96,20 @@ class RoadWorld:
         return RoadScenario(drive.circuit, laps=cfg.drive_laps(drive.group),
                             start_lateral=float(rng.uniform(-cfg.start_lateral, cfg.start_lateral)),
                             start_heading=float(rng.uniform(-cfg.start_heading, cfg.start_heading)), weather=weather)
+
+    @staticmethod
+    def intensity_range(kind: str) -> tuple[float, float]:
+        """The intensities calibration searches for a weather kind: ThirdEye's 10..100 %."""
+        return INTENSITY_RANGE
+
+    @staticmethod
+    def placements(kind: str, circuit: str, placements: list[str], sides: list[str]) -> list[tuple[None, None, None]]:
+        """Weather holds on the whole track for the whole run: one placement, none chosen."""
+        return [(None, None, None)]
+
+    def probe_scenario(self, cfg, drive, rng: np.random.Generator, laps: float) -> RoadScenario:
+        """A calibration probe: the evaluation drive cut to `laps` (its weather holds from the first frame)."""
+        return replace(self.evaluation_scenario(cfg, drive, rng), laps=laps)
 
     @staticmethod
     def scenario_record(scenario: RoadScenario) -> dict:

@@ -3,7 +3,9 @@
 # right cameras. Evaluation (the per-OOB-episode protocol): one nominal drive by the original model,
 # whose first 20 % sets the thresholds and whose rest makes 10 nominal parts; the weather drives
 # (rain, fog, snow at an intensity for the whole run, and the day/night cycle); one drive by each of
-# ThirdEye's 18 mutants. No calibration: the paper's weather intensities are fixed.
+# ThirdEye's 18 mutants. Calibration finds each weather kind's intensity at the original model's
+# frontier (the weakest where it leaves the road in >= 80 % of the probe laps, the strongest where
+# in <= 20 %): `kind:auto` drives beside the paper's fixed intensities.
 training:
   circuits: [lake]
   episodes_per_circuit: 4
@@ -20,8 +22,11 @@ evaluation:
   nominal: {lake: 1}
   nominal_laps: 2.0
   external_environmental:
-    misbehaving: [rain:50, rain:100, fog:50, fog:100, snow:50, snow:100, daynight]
+    misbehaving: [rain:50, rain:100, fog:50, fog:100, snow:50, snow:100, daynight, rain:auto, fog:auto, snow:auto]
+    non_misbehaving: [rain:auto, fog:auto, snow:auto]
   internal_per_config: 1
 calibration:
-  corruptions: []
-  environmental: []
+  environmental: [rain, fog, snow]
+  laps: 3
+  steps: 2
+  probe_laps: 0.5

@@ -7,7 +7,14 @@
 # The paper preset trains 10 seeds and an MC-dropout twin of each, as MarMot's reference did for the
 # Ensemble and MC Dropout monitors of a mutant's drive (ase2022_verdicts_dataset_multi.py); smoke and
 # quick train one seed and no twin, so those two monitors are not scored on the mutants' drives there.
+# Beside them, the mutant search (`marmot mutate`, DeepCrime's bisection for the weakest killed
+# configuration, frontier/mutants.py) over the DeepCrime operators of inadequate training data and
+# training that fit Dave-2's input: TRD (drop training data), HNE (fewer epochs), and at paper scale
+# TUD (drop sharp-turn samples) and HLR (learning rate). Its weakest killed configuration is aimed at
+# the misbehaving set, its strongest spared one at the non-misbehaving set; smoke searches TRD at
+# its strongest only (one lap a side can kill nothing: it exercises the stage).
 smoke:
+  search: {laps: 1, steps: 0}
   models_per_config: 1
   misbehaving:
     - {operator: RAW, parameter: l1}
@@ -28,11 +35,14 @@ smoke:
     - {operator: TCL, parameter: 0.125}
     - {operator: TCL, parameter: 0.25}
     - {operator: LCH, parameter: mae}
-  non_misbehaving: []
+    - {operator: TRD, parameter: auto}
+  non_misbehaving:
+    - {operator: TRD, parameter: auto}
   mcdropout: false
   augment_fraction: 0.6
   fit: {epochs: 1, patience: 1, lr: 0.0001, batch_size: 128, max_samples: 300}
 quick:
+  search: {laps: 4, steps: 2}
   models_per_config: 1
   misbehaving:
     - {operator: RAW, parameter: l1}
@@ -53,11 +63,16 @@ quick:
     - {operator: TCL, parameter: 0.125}
     - {operator: TCL, parameter: 0.25}
     - {operator: LCH, parameter: mae}
-  non_misbehaving: []
+    - {operator: HNE, parameter: auto}
+    - {operator: TRD, parameter: auto}
+  non_misbehaving:
+    - {operator: HNE, parameter: auto}
+    - {operator: TRD, parameter: auto}
   mcdropout: false
   augment_fraction: 0.6
   fit: {epochs: 5, patience: 2, lr: 0.0001, batch_size: 128}
 paper:
+  search: {laps: 2, steps: 4}
   models_per_config: 10
   misbehaving:
     - {operator: RAW, parameter: l1}
@@ -78,7 +93,15 @@ paper:
     - {operator: TCL, parameter: 0.125}
     - {operator: TCL, parameter: 0.25}
     - {operator: LCH, parameter: mae}
-  non_misbehaving: []
+    - {operator: HLR, parameter: auto}
+    - {operator: TUD, parameter: auto}
+    - {operator: TRD, parameter: auto}
+    - {operator: HNE, parameter: auto}
+  non_misbehaving:
+    - {operator: HLR, parameter: auto}
+    - {operator: TUD, parameter: auto}
+    - {operator: TRD, parameter: auto}
+    - {operator: HNE, parameter: auto}
   mcdropout: true
   augment_fraction: 0.6
   fit: {epochs: 50, patience: 10, plateau_patience: 4, lr: 0.0001, batch_size: 128}
