@@ -36,16 +36,20 @@ def sha256_file(path: Path) -> str:
         return hashlib.file_digest(f, "sha256").hexdigest()
 
 
+RUN_LOCK = ".lock"  # a run's lock: `marmot benchmark` holds it alone, supervisors share it
+
+
 @contextlib.contextmanager
-def exclusive(lock_file: Path, busy: str | None = None):
-    """Hold an exclusive lock on lock_file across processes (released if the holder dies). Waits
-    for it, or, given `busy`, raises MarmotError(busy) at once where another process holds it."""
+def locked(lock_file: Path, busy: str | None = None, shared: bool = False):
+    """Hold a lock on lock_file across processes (released if the holder dies): exclusive, or
+    `shared` with other shared holders. Waits for it, or, given `busy`, raises MarmotError(busy)
+    at once where another process holds it the other way."""
     from marmot_hub.errors import MarmotError
 
     Path(lock_file).parent.mkdir(parents=True, exist_ok=True)
-    with open(lock_file, "w") as lock:
+    with open(lock_file, "a") as lock:
         try:
-            fcntl.flock(lock, fcntl.LOCK_EX | (fcntl.LOCK_NB if busy else 0))
+            fcntl.flock(lock, (fcntl.LOCK_SH if shared else fcntl.LOCK_EX) | (fcntl.LOCK_NB if busy else 0))
         except BlockingIOError:
             raise MarmotError(busy) from None
         yield

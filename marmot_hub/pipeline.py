@@ -15,7 +15,7 @@ from marmot_hub import faults
 from marmot_hub.evaluation import evaluate_run, score_run
 from marmot_hub.evaluation.protocol import check_protocol
 from marmot_hub.executor import SERIAL, Executor
-from marmot_hub.files import exclusive, write_json_atomic
+from marmot_hub.files import RUN_LOCK, locked, write_json_atomic
 from marmot_hub.frontier.calibration import calibrate_anomalies
 from marmot_hub.frontier.mutants import search_mutants
 from marmot_hub.record import load_preset, record_evaluation, record_training
@@ -39,7 +39,7 @@ def run_benchmark(preset_name: str, out: Path, case, seed: int = 0, executor: Ex
     the executor; a stage cut off halfway resumes where it stopped."""
     check_protocol(case)
     preset = load_preset(preset_name, case)
-    with exclusive(Path(out) / ".lock", busy=f"{out}: another marmot benchmark is running on this run"):
+    with locked(Path(out) / RUN_LOCK, busy=f"{out}: another marmot benchmark or supervise is running on this run"):
         return _run_stages(preset_name, preset, Path(out), case, seed, executor)
 
 

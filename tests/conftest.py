@@ -166,6 +166,7 @@ def _last_run_needed(item) -> int:
     return max((1 + list(RUNS).index(name) for name in item.fixturenames if name in RUNS), default=0)
 
 
+@pytest.hookimpl(trylast=True)  # after `-k` and `-m` have deselected: only the runs the selected tests need
 def pytest_collection_modifyitems(session, config, items):
     """Modules that need no benchmark run first, so that the runs cook meanwhile, then by the runs they
     need (the Dave-2 run, the shortest, first); a module's tests stay together and in order (its

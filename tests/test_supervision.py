@@ -39,6 +39,25 @@ def test_actions_are_registered_and_bad_ones_named():
         build_action("brake", 0, 10)
 
 
+def test_a_benchmark_and_supervisors_of_one_run_exclude_each_other(tmp_path):
+    """Supervisors share the run's lock (several may merge into supervision.json side by side);
+    `marmot benchmark` holds it alone, so neither starts while the other rewrites the run."""
+    from marmot_hub.case_studies import remember_case_study
+    from marmot_hub.errors import MarmotError
+    from marmot_hub.files import RUN_LOCK, locked
+    from marmot_hub.pipeline import run_benchmark
+    from marmot_hub.supervision.supervise import SupervisionConfig, supervise_run
+
+    case = get_case_study("leorover")
+    remember_case_study(tmp_path, case)
+    with locked(tmp_path / RUN_LOCK):
+        with pytest.raises(MarmotError, match="a marmot benchmark is running on this run"):
+            supervise_run(tmp_path, SupervisionConfig(monitors=["MR1"]))
+    with locked(tmp_path / RUN_LOCK, shared=True), locked(tmp_path / RUN_LOCK, busy="busy", shared=True):
+        with pytest.raises(MarmotError, match="another marmot benchmark or supervise is running"):
+            run_benchmark("smoke", tmp_path, case)
+
+
 def test_slow_caps_the_speed_from_latency_frames_after_the_alarm_until_the_hold_time_passes():
     command = (0.3, 0.2)
     episode, driver, delayed = _drive(LAB, "slow", 5, 9, command)

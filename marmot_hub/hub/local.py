@@ -24,7 +24,7 @@ import time
 from pathlib import Path
 
 from marmot_hub.errors import CorruptFile, MarmotError
-from marmot_hub.files import exclusive, write_json_atomic
+from marmot_hub.files import locked, write_json_atomic
 
 REPO_TYPES = ("dataset", "model")
 NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]{0,95}")  # the Hugging Face Hub's rule for each part of a repo id
@@ -70,7 +70,7 @@ class LocalHub:
         """Publish folder's files as the repository's newest revision; (revision, created)."""
         repo = self.repo(repo_id, repo_type)
         revision = folder_digest(folder)[:16]
-        with exclusive(repo / ".lock"):  # one publisher at a time per repository
+        with locked(repo / ".lock"):  # one publisher at a time per repository
             if self._current(repo) == revision:
                 return revision, False
             target = repo / "revisions" / revision

@@ -26,7 +26,7 @@ from marmot_hub.datasets import episode_commands, read_episodes
 from marmot_hub.errors import MarmotError
 from marmot_hub.evaluation import EPISODE_COLUMNS, SCORE_COLUMNS, read_result_table
 from marmot_hub.executor import SERIAL, Executor, Task
-from marmot_hub.files import exclusive, write_json_atomic
+from marmot_hub.files import RUN_LOCK, locked, write_json_atomic
 from marmot_hub.models import shared_model
 from marmot_hub.monitors import LiveMonitor, MonitorContext, ar_filter, build_monitor
 from marmot_hub.sim.drivers import frame_by_frame
@@ -132,6 +132,11 @@ def supervise_run(run: Path, config: SupervisionConfig, executor: Executor = SER
     latency) and returns it."""
     run = Path(run)
     case = run_case_study(run)
+    with locked(run / RUN_LOCK, busy=f"{run}: a marmot benchmark is running on this run", shared=True):
+        return _supervise_run(run, case, config, executor)
+
+
+def _supervise_run(run: Path, case, config: SupervisionConfig, executor: Executor) -> dict:
     latency = case.frames(LATENCY_S) if config.latency is None else config.latency
     for action in config.actions:
         build_action(action, latency, case.fps)
@@ -194,7 +199,7 @@ def _write(run: Path, case, thresholds: dict, drives: list[dict]) -> dict:
     """Merge the drives into RUN/supervision.json (a monitor, action and latency supervised again
     replace their old ones); one writer at a time, so supervisors of other monitors may run beside."""
     file = run / SUPERVISION_FILE
-    with exclusive(run / ".supervision.lock"):
+    with locked(run / ".supervision.lock"):
         old = json.loads(file.read_text()) if file.is_file() else {"drives": [], "thresholds": {}}
         replaced = {(d["monitor"], d["action"], d["latency"]) for d in drives}
         drives = [d for d in old["drives"] if (d["monitor"], d["action"], d["latency"]) not in replaced] + drives
