@@ -117,6 +117,9 @@ def bench_train(case, batches: int = 20) -> dict:
     return result
 
 
+RATIO_PAIRS = 4  # per round: timings of the driving model, each followed by one MR's
+
+
 def bench_monitors(case, frames: int = 200, rounds: int = 5) -> dict:
     """Per-frame cost of the driving model and of every monitor (paper RQ3), untrained models.
 
@@ -130,7 +133,9 @@ def bench_monitors(case, frames: int = 200, rounds: int = 5) -> dict:
     frames/s of all five MRs scored offline in one call (compare with mr_frame_loop_fps / 5, the
     reference loop running the five monitors in turn). The report is about ratios, and the host's
     load drifts: every timing runs once per round, all of them interleaved, and the best of the
-    rounds is kept (as timeit does).
+    rounds is kept (as timeit does). offline_over_forward is the median ratio of RATIO_PAIRS x
+    rounds pairs, each an MR's offline timing right after the driving model's, which a burst of
+    load on the host moves less than a ratio of two bests.
     """
     import resource
 
@@ -161,10 +166,11 @@ def bench_monitors(case, frames: int = 200, rounds: int = 5) -> dict:
     online = {"driving": (None, lambda im: driving.predict(im[None])), "mr_all": (suite, lambda im: suite.score_all(im[None])),
               "loop": (None, reference_loop),
               **{name: (monitor, monitor.score_frame) for name, monitor in monitors.items()}}
-    offline = {"mr_all": suite, **monitors}
-    for monitor in offline.values():
+    for monitor in (suite, *monitors.values()):
         monitor.score(images[:8], recorded[:8])  # warm-up
-    best_online, best_offline = {}, {}
+    offline = {"driving": lambda: driving.predict(images),
+               **{key: (lambda m=monitor: m.score(images, recorded)) for key, monitor in {"mr_all": suite, **monitors}.items()}}
+    best_online, best_offline, pair_ratios = {}, {}, {}
     cpu0, wall0 = time.process_time(), time.perf_counter()
     for _ in range(rounds):
         for key, (monitor, step) in online.items():
@@ -173,9 +179,13 @@ def bench_monitors(case, frames: int = 200, rounds: int = 5) -> dict:
             cost = online_cost(step, images[:50] if key == "MCDropout" else images)
             if key not in best_online or cost["ms_per_frame"] < best_online[key]["ms_per_frame"]:
                 best_online[key] = cost
-        best_offline["driving"] = max(best_offline.get("driving", 0.0), _rate(frames, lambda: driving.predict(images)))
-        for key, monitor in offline.items():
-            best_offline[key] = max(best_offline.get(key, 0.0), _rate(frames, lambda: monitor.score(images, recorded)))
+        for key, timed in offline.items():
+            best_offline[key] = max(best_offline.get(key, 0.0), _rate(frames, timed))
+        for _ in range(RATIO_PAIRS):  # each MR timed right after the driving model: one ratio per pair
+            for name in RELATIONS:
+                forward, scored = _rate(frames, offline["driving"]), _rate(frames, offline[name])
+                pair_ratios.setdefault(name, []).append(scored / forward)
+                best_offline["driving"], best_offline[name] = max(best_offline["driving"], forward), max(best_offline[name], scored)
     result = {"driving_model_online_ms": best_online["driving"]["ms_per_frame"],
               "driving_model_offline_fps": best_offline["driving"],
               "mr_all_online_ms": best_online["mr_all"]["ms_per_frame"],
@@ -183,7 +193,7 @@ def bench_monitors(case, frames: int = 200, rounds: int = 5) -> dict:
               "mr_all_offline_fps": best_offline["mr_all"],
               "monitors": {name: {"online_ms": best_online[name]["ms_per_frame"], "offline_fps": best_offline[name],
                                   "cpu_percent": best_online[name]["cpu_percent"], "rss_mb": best_online[name]["rss_mb"],
-                                  **({"offline_over_forward": round(best_offline[name] / best_offline["driving"], 3)}
+                                  **({"offline_over_forward": round(float(np.median(pair_ratios[name])), 3)}
                                      if name in RELATIONS else {})}
                            for name in monitors},
               "rounds": rounds}

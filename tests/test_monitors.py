@@ -59,6 +59,15 @@ def test_add_noise_changes_every_channel_independently():
     assert np.abs(np.corrcoef(per_channel.T)[np.triu_indices(3, 1)]).max() < 0.02
 
 
+def test_add_noise_saturates_at_both_ends():
+    """Near black and near white the change is clipped, not wrapped: from 5 (or 250) a change of
+    -5 or less (5 or more) lands on 0 (255), 46.5 of the 102 units of the rate's range."""
+    for value, end in ((5, 0), (250, 255)):
+        out = get_mr("MR3").transform_batch(np.full((4, 120, 160, 3), value, np.uint8), np.random.default_rng(1)).astype(int)
+        assert out.min() >= max(0, value - 51) and out.max() <= min(255, value + 51)
+        assert abs((out == end).mean() - 46.5 / 102) < 0.01
+
+
 def test_blur_is_a_1x5_mean():
     """OpenCV's ksize is (width, height): (1, 5) averages 5 vertically adjacent pixels."""
     image = RNG.integers(0, 256, (120, 160, 3), dtype=np.uint8)

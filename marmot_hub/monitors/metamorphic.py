@@ -12,13 +12,14 @@ class MetamorphicSuite:
     """Scores u = |OR(steering of source) - steering of follow-up| of several relations (SPEC §9)
     with one batched forward pass: the source frames (unless their outputs are given) and every
     relation's follow-ups. Each relation draws from its own per-episode random stream (keyed by
-    its name), so neither batching nor the other relations change the noise a frame gets."""
+    its name), so neither batching nor the other relations change the noise a frame gets; the
+    streams are SFC64, numpy's fastest generator, as drawing MR3's noise is most of its cost."""
 
     def __init__(self, model, relations: list[MetamorphicRelation]):
         self.model, self.relations = model, list(relations)
 
     def start_episode(self, seed: int = 0) -> None:
-        self.rngs = [np.random.default_rng([seed, *r.name.encode()]) for r in self.relations]
+        self.rngs = [np.random.Generator(np.random.SFC64([seed, *r.name.encode()])) for r in self.relations]
 
     def score_all(self, frames: np.ndarray, outputs: np.ndarray | None = None) -> np.ndarray:
         """(N, relations) scores of consecutive frames of the current episode."""

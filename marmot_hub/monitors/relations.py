@@ -32,8 +32,10 @@ def as_rows(frames: np.ndarray) -> np.ndarray:
 
 
 def reduce_brightness(frames, rng, amount: int = 77):
-    """Subtract `amount` from every channel value, saturating at 0."""
-    return np.maximum(frames, np.uint8(amount)) - np.uint8(amount)
+    """Subtract `amount` from every channel value, saturating at 0 (OpenCV's saturating subtract of
+    a constant image: a third of numpy's maximum-then-subtract)."""
+    flat = frames.reshape(len(frames), -1)
+    return cv2.subtract(flat, np.full_like(flat, amount)).reshape(frames.shape)
 
 
 def increase_contrast(frames, rng, saturation: int = 50):
@@ -47,15 +49,17 @@ def add_noise(frames, rng, max_rate: float = 0.2):
     """Each value changes by a rate uniform in [-max_rate, max_rate] of full scale, rounded and clipped.
 
     The rate comes from a 16-bit uniform integer per value: the generator's raw 64-bit words cut in
-    four, the cheapest draw numpy has (half the time of `integers`: 44 against 89 us per 120x160
-    frame). Frames take them from `rng` in order and a frame has a multiple of four values, so a
-    frame gets the same noise alone or in a batch. One saturating OpenCV `addWeighted` scales,
-    shifts, adds and rounds: frame + (bits + 1/2) * step - max_rate * 255.
+    four, the cheapest draw numpy has. Frames take them from `rng` in order and a frame has a
+    multiple of four values, so a frame gets the same noise alone or in a batch. Two OpenCV calls
+    on 8-bit data do the rest: the draw scaled and rounded to an offset in [0, 2 * max_rate * 255],
+    then frame + offset - max_rate * 255, saturating: the same values as one mixed-type
+    `addWeighted` of frame and draw, in half its time, where max_rate * 255 is whole (0.2: 51).
     """
-    bits = rng.bit_generator.random_raw(-(-frames.size // 4)).view("<u2")[:frames.size].reshape(frames.shape)
-    step = 2 * max_rate * 255 / 2**16
-    noisy = cv2.addWeighted(as_rows(frames), 1.0, as_rows(bits), step, step / 2 - max_rate * 255, dtype=cv2.CV_8U)
-    return noisy.reshape(frames.shape)
+    flat = frames.reshape(len(frames), -1)
+    bits = rng.bit_generator.random_raw(-(-frames.size // 4)).view("<u2")[:frames.size].reshape(flat.shape)
+    span = 2 * max_rate * 255
+    offset = cv2.convertScaleAbs(bits, alpha=span / 2**16, beta=span / 2**17)
+    return cv2.addWeighted(flat, 1.0, offset, 1.0, -span / 2).reshape(frames.shape)
 
 
 def blur(frames, rng, ksize: tuple[int, int] = (1, 5)):
