@@ -268,9 +268,12 @@ def cmd_import(args):
 
 
 def cmd_benchmark(args):
-    from marmot_hub.pipeline import run_benchmark
+    from marmot_hub.pipeline import benchmark_settings, run_benchmark
 
-    run_benchmark(args.preset, args.out, _run_case_study(args, args.out, args.preset), args.seed, _executor(args))
+    case = _run_case_study(args, args.out, args.preset)
+    settings = benchmark_settings(args.out, args.preset, args.seed, args.threads)  # a resume takes the run's own
+    args.seed, args.threads = settings["seed"], settings["threads"]
+    run_benchmark(args.preset, args.out, case, args.seed, _executor(args))
 
 
 def cmd_serve(args):
@@ -426,7 +429,7 @@ def build_parser() -> argparse.ArgumentParser:
     case_study_option(p)
     p.add_argument("--preset", required=True)
     p.add_argument("--out", required=True, type=Path)
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=int, help="default: the run's own where it resumes one, else 0")
     executor_options(p)
     p.set_defaults(func=cmd_benchmark)
 

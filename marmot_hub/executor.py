@@ -71,6 +71,7 @@ def _failed(task: Task, exc: BaseException) -> BaseException:
 class Executor(ABC):
     def __init__(self, config: ExecutorConfig):
         self.config = config
+        self.threads = config.threads  # torch threads per task (None: as they are)
 
     @abstractmethod
     def map(self, tasks: Iterable[Task]) -> Iterator:
@@ -80,7 +81,7 @@ class Executor(ABC):
 class SerialExecutor(Executor):
     def map(self, tasks: Iterable[Task]) -> Iterator:
         for task in tasks:
-            with torch_threads(self.config.threads):
+            with torch_threads(self.threads):
                 try:
                     result = task.fn(*task.args)
                 except Exception as exc:

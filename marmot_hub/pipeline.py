@@ -12,6 +12,7 @@ import time
 from pathlib import Path
 
 from marmot_hub import faults
+from marmot_hub.errors import MarmotError
 from marmot_hub.evaluation import evaluate_run, score_run
 from marmot_hub.evaluation.protocol import check_protocol
 from marmot_hub.executor import SERIAL, Executor
@@ -22,6 +23,7 @@ from marmot_hub.record import load_preset, record_evaluation, record_training
 from marmot_hub.training.zoo import train_zoo
 
 STAGES_DIR = ".stages"
+SETTINGS = "settings"  # RUN/.stages/settings.json: the preset, seed and torch threads a run computes with
 
 
 def _done(out: Path, stage: str) -> bool:
@@ -34,13 +36,42 @@ def _mark(out: Path, stage: str, info: dict) -> None:
     write_json_atomic(out / STAGES_DIR / f"{stage}.json", info)
 
 
+def benchmark_settings(out: Path, preset: str, seed: int | None = None, threads: int | None = None) -> dict:
+    """The preset, seed and torch threads per task of a benchmark run: those it was started with,
+    which a resume takes where it is not given them, as the outputs so far were computed with them
+    (threads change a model's last bits, and the drives after it). Given ones that differ are an
+    error. A new run: the given ones, seed 0 and threads None (the executor's default) otherwise."""
+    file = Path(out) / STAGES_DIR / f"{SETTINGS}.json"
+    given = {"preset": preset, "seed": seed, "threads": threads}
+    if not file.is_file():
+        return {**given, "seed": seed or 0}
+    try:
+        started = json.loads(file.read_text())
+    except ValueError:
+        started = None
+    if not (isinstance(started, dict) and set(started) == set(given)):
+        raise MarmotError(f"{file}: corrupt settings (expected JSON with {', '.join(given)})")
+    differ = [key for key, value in given.items() if value is not None and value != started[key]]
+    if differ:
+        raise MarmotError(f"{out}: started with {' '.join(f'--{k} {v}' for k, v in started.items())}; resume it with the "
+                          f"same {', '.join(f'--{k}' for k in differ)}, or without --seed and --threads")
+    return started
+
+
 def run_benchmark(preset_name: str, out: Path, case, seed: int = 0, executor: Executor = SERIAL) -> dict:
     """Run the stages of a case study's benchmark that are not done yet, each stage's tasks through
-    the executor; a stage cut off halfway resumes where it stopped."""
+    the executor; a stage cut off halfway resumes where it stopped. The run keeps the preset, seed
+    and torch threads it started with (benchmark_settings); a resume with others is an error."""
+    import torch
+
     check_protocol(case)
     preset = load_preset(preset_name, case)
-    with locked(Path(out) / RUN_LOCK, busy=f"{out}: another marmot benchmark or supervise is running on this run"):
-        return _run_stages(preset_name, preset, Path(out), case, seed, executor)
+    out = Path(out)
+    with locked(out / RUN_LOCK, busy=f"{out}: another marmot benchmark or supervise is running on this run"):
+        settings = benchmark_settings(out, preset_name, seed, executor.threads or torch.get_num_threads())
+        if not _done(out, SETTINGS):
+            _mark(out, SETTINGS, settings)
+        return _run_stages(preset_name, preset, out, case, seed, executor)
 
 
 def _run_stages(preset_name: str, preset, out: Path, case, seed: int, executor: Executor) -> dict:

@@ -57,10 +57,33 @@ def test_every_output_is_there_and_well_formed(smoke):
 
 
 def test_a_rerun_skips_every_finished_stage(smoke):
+    """Without --seed and --threads a rerun takes those the run started with (`--threads 1`)."""
     run, _ = smoke
     code, out, err = marmot("benchmark", "--preset", "smoke", "--out", str(run))
     assert code == 0, err
     assert all(f"{stage:>12}: cached" in out for stage in ("record", "train", "calibrate", "mutate", "evalrecord", "score", "evaluate"))
+    assert json.loads((run / ".stages" / "settings.json").read_text()) == {"preset": "smoke", "seed": 0, "threads": 1}
+
+
+def test_a_resume_with_another_preset_seed_or_threads_exits_2(tmp_path):
+    """The outputs so far were computed with the run's own settings: a resume takes them where they
+    are left out, and refuses others before any work."""
+    from marmot_hub.pipeline import benchmark_settings
+
+    assert benchmark_settings(tmp_path, "smoke") == {"preset": "smoke", "seed": 0, "threads": None}
+    (tmp_path / ".stages").mkdir()
+    settings = tmp_path / ".stages" / "settings.json"
+    settings.write_text(json.dumps({"preset": "smoke", "seed": 7, "threads": 1}))
+    assert benchmark_settings(tmp_path, "smoke") == benchmark_settings(tmp_path, "smoke", 7, 1) == {"preset": "smoke", "seed": 7, "threads": 1}
+    for extra, named in ((["--seed", "0"], "--seed"), (["--threads", "2"], "--threads")):
+        code, _, err = marmot("benchmark", "--preset", "smoke", "--out", str(tmp_path), *extra)
+        assert code == 2 and f"started with --preset smoke --seed 7 --threads 1; resume it with the same {named}," in error_line(err)
+    code, _, err = marmot("benchmark", "--preset", "quick", "--out", str(tmp_path))
+    assert code == 2 and "the same --preset," in error_line(err)
+    settings.write_text('{"preset": "smoke"}')
+    code, _, err = marmot("benchmark", "--preset", "smoke", "--out", str(tmp_path))
+    assert code == 2 and f"{settings}: corrupt settings" in error_line(err)
+    assert sorted(p.name for p in tmp_path.rglob("*")) == [".stages", "settings.json"]
 
 
 def test_metrics_are_recomputed_from_the_two_tables_alone(smoke):
