@@ -203,6 +203,9 @@ def test_calibration_and_mutant_search_are_written_used_and_reported(smoke):
     index = json.loads((run / "models" / "index.json").read_text())
     for m in calibration["mutants"]:
         assert m["operator"] == "TCL" and m["killed"] == (m["role"] == "misbehaving") and m["seeds"] == 2
+        assert m["role"] == "non_misbehaving" or m["steering_correlation"] >= calibration["responsive_correlation"]
         members = [e for e in index if e["operator"] == "TCL" and e["parameter"] == m["parameter"]]
         assert {e["mutant_set"] for e in members} == {m["role"]} and "Mutant search" in (run / "models" / m["models"][0] / "README.md").read_text()
-    assert "## Frontier (calibration and mutant search)" in (run / "report.md").read_text() and (run / "plots" / "frontier.png").is_file()
+    report = (run / "report.md").read_text()
+    assert "## Frontier (calibration and mutant search)" in report and (run / "plots" / "frontier.png").is_file()
+    assert f"steering correlates below {calibration['responsive_correlation']:g} with the original's has collapsed" in report

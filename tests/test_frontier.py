@@ -85,6 +85,15 @@ def test_probe_laps_stop_once_the_verdict_cannot_change():
     assert sample_laps((50 for _ in range(8)), 8, kill_decided(8, 0, 8, 0.05)) == [50] * 4  # 4 of 8 is already significant
 
 
+def test_a_killed_configuration_that_has_collapsed_joins_no_set(capsys):
+    """Dave-2's TRD 0.95 (5 % of the data) was killed with a steering correlation of -0.34."""
+    from marmot_hub.frontier.mutants import RESPONSIVE, responsive
+
+    probes = {0.95: {"steering_correlation": -0.34}, 0.5: {"steering_correlation": RESPONSIVE}}
+    assert responsive("TRD", 0.95, probes) is None and "TRD: 0.95 is killed but has collapsed" in capsys.readouterr().out
+    assert responsive("TRD", 0.5, probes) == 0.5 and responsive("TRD", None, probes) is None
+
+
 def test_placements_find_the_sharpest_curve_and_the_straightest_stretch():
     from marmot_hub.case_studies import get_case_study
     from marmot_hub.sim.environment import placement_position

@@ -195,7 +195,9 @@ def _frontier_section(calibration: dict) -> list[str]:
     out += [_table(["circuit", "group", "kind", "role", "intensity", "paper's severities", "OOB rate", "laps"], rows), ""]
     if calibration["mutants"]:
         out += ["Mutants (DeepCrime search): killed when their OOB laps are significantly more than the original's "
-                "(one-sided Fisher exact test, alpha 0.05).", ""]
+                "(one-sided Fisher exact test, alpha 0.05)."
+                + (f" A killed configuration whose steering correlates below {calibration['responsive_correlation']:g} with "
+                   "the original's has collapsed and joins no set." if "responsive_correlation" in calibration else ""), ""]
         rows = [[m["operator"], f"{m['parameter']:g}", m["role"], str(m["killed"]), f"{m['p_value']:.3g}", f"{m['oob_rate']:.2f}",
                  f"{m['original_oob_rate']:.2f}", f"{m['steering_correlation']:.2f}",
                  "–" if m["median_frames_to_oob"] is None else f"{m['median_frames_to_oob']:g}", str(m["seeds"])]

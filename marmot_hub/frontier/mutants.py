@@ -8,7 +8,9 @@ test, alpha 0.05). The weakest killed configuration joins the misbehaving set, t
 probed and not killed the non-misbehaving set; their MC-dropout counterparts are trained after.
 Each configuration also gets its steering correlation with the original model on the original's
 nominal probe frames of the first circuit (a mutant that answers the same whatever it sees
-correlates ~0) and its median frames to OOB.
+correlates ~0) and its median frames to OOB. A mutant must stay responsive, degraded but still
+driving like the paper's: a weakest killed configuration correlating below RESPONSIVE has
+collapsed and joins no set (its probe stays in calibration.json).
 """
 
 from __future__ import annotations
@@ -28,6 +30,7 @@ from marmot_hub.models import shared_model
 from marmot_hub.sim.drivers import frame_by_frame
 
 ORIGINAL = "original"
+RESPONSIVE = 0.5  # the least steering correlation with the original of a configuration in the misbehaving set
 
 
 @dataclass
@@ -142,23 +145,39 @@ def search_mutants(run: Path, preset: str, evaluation, case, seed: int = 0, exec
         weak = operator.weak if operator.weak is not None else max(1, recipe.fit.epochs - 1)
         integer = operator.parameter == "count"
         killed_at, spared_at = Bisection(kill, weak, operator.strong, cfg.steps, log=operator.log, integer=integer).run()
+        killed_at = responsive(op, killed_at, probes)
         for role, value in (("misbehaving", killed_at), ("non_misbehaving", spared_at)):
             if value is not None and op in wanted[role]:
                 results.append(_result(op, role, value, probes[value], reference))
     index = ModelIndex(Path(run) / "models")
     chosen = {(r["operator"], r["parameter"]): r["role"] for r in results}
-    index.write([{**e, "mutant_set": chosen.get((e["operator"], e["parameter"]), e["mutant_set"])} if e["role"] == "mutant" else e
-                 for e in index.entries])
+    probed = {(op, value) for op in operators for value in file.probes(_search_key(op))}
+
+    def mutant_set(entry: dict) -> str | None:  # a probed configuration no longer chosen (a search redone) leaves its set
+        key = (entry["operator"], entry["parameter"])
+        return chosen.get(key, None if key in probed else entry["mutant_set"])
+
+    index.write([{**e, "mutant_set": mutant_set(e)} if e["role"] == "mutant" else e for e in index.entries])
     if recipe.mcdropout:
         specs = [s for r in results for s in mutant_specs(Mutation(r["operator"], r["parameter"]), r["role"], recipe, case,
                                                            seeds=False, mcdropout=mcdropout)]
         train_models(specs, preset, run, case, desc="mutant mc-dropout", executor=executor)
-    file.update(mutants=results)
+    file.update(mutants=results, responsive_correlation=RESPONSIVE)
     release_training_set()
     for probes in (file.probes(_search_key(op)) for op in operators):
         for probe in probes.values():
             _note_in_cards(Path(run) / "models", probe, chosen.get((probe["search"].split(":")[1], probe["value"])))
     return results
+
+
+def responsive(op: str, killed_at: float | None, probes: dict[float, dict]) -> float | None:
+    """The weakest killed parameter where its configuration still drives (steering correlation with
+    the original >= RESPONSIVE); None, saying so, where it has collapsed."""
+    if killed_at is not None and (correlation := probes[killed_at]["steering_correlation"]) < RESPONSIVE:
+        tqdm.write(f"mutant search {op}: {killed_at:g} is killed but has collapsed (steering correlation "
+                   f"{correlation:.2f} < {RESPONSIVE}); no {op} configuration joins the misbehaving set")
+        return None
+    return killed_at
 
 
 def _note_in_cards(models: Path, probe: dict, role: str | None) -> None:
