@@ -180,12 +180,14 @@ def bench_monitors(case, frames: int = 200, rounds: int = 5) -> dict:
             if key not in best_online or cost["ms_per_frame"] < best_online[key]["ms_per_frame"]:
                 best_online[key] = cost
         for key, timed in offline.items():
-            best_offline[key] = max(best_offline.get(key, 0.0), _rate(frames, timed))
+            if key not in ("driving", *RELATIONS):  # those are timed in pairs below
+                best_offline[key] = max(best_offline.get(key, 0.0), _rate(frames, timed))
         for _ in range(RATIO_PAIRS):  # each MR timed right after the driving model: one ratio per pair
             for name in RELATIONS:
                 forward, scored = _rate(frames, offline["driving"]), _rate(frames, offline[name])
                 pair_ratios.setdefault(name, []).append(scored / forward)
-                best_offline["driving"], best_offline[name] = max(best_offline["driving"], forward), max(best_offline[name], scored)
+                for key, rate in (("driving", forward), (name, scored)):
+                    best_offline[key] = max(best_offline.get(key, 0.0), rate)
     result = {"driving_model_online_ms": best_online["driving"]["ms_per_frame"],
               "driving_model_offline_fps": best_offline["driving"],
               "mr_all_online_ms": best_online["mr_all"]["ms_per_frame"],
