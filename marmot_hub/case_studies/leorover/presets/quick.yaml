@@ -34,4 +34,6 @@ evaluation:
     misbehaving: ["cover_single_line:auto", "cover_both_lines:auto", "flashlight:auto", "fork:auto", "intersection:auto",
                   "darkening:auto", "obstacle:auto"]
     non_misbehaving: ["flashlight:auto:straight", "cover_single_line:auto:straight", "obstacle:auto:straight"]
-  internal_per_config: 1
+  # Each of a configuration's two seed models drives once per circuit: whether a mutant leaves the road
+  # depends on its seed (of TCL 0.388's two models one left in 8 of 8 laps, the other in none).
+  internal_per_config: 2
