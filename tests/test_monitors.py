@@ -9,7 +9,7 @@ import torch
 
 from marmot_hub.case_studies import get_case_study
 from marmot_hub.errors import MarmotError
-from marmot_hub.models import LeoRoverConfig, LeoRoverNet, SelfOracleAutoencoder
+from marmot_hub.models import LeoRoverConfig, LeoRoverNet, SelfOracleAutoencoder, build_model
 from marmot_hub.monitors import (BUILT_IN, MONITOR_NAMES, LiveMonitor, MetamorphicSuite, MonitorContext, ar_filter, build_monitor,
                                  checked_scores, false_alarm_threshold, gamma_threshold, get_mr, paper_threshold)
 from marmot_hub.sim.episode import Scenario, build_world
@@ -207,3 +207,26 @@ def test_bench_monitors_reports_every_key_of_spec_12():
 def test_monitor_names_are_the_registrations():
     assert MONITOR_NAMES == tuple(BUILT_IN) == ("MR1", "MR2", "MR3", "MR4", "MR5", "SelfOracle-SAE", "SelfOracle-DAE",
                                                 "SelfOracle-CAE", "SelfOracle-VAE", "Ensemble", "MCDropout")
+
+
+def test_a_cropping_model_gets_the_follow_ups_of_whole_frames():
+    """Dave-2 reads rows 60..135 only: the suite transforms those (with blur's two rows around
+    them), and the model sees what the whole transformed frame gives it; the random MR3 is the same
+    online as offline, whatever the batches."""
+    torch.manual_seed(0)
+    dave2 = get_case_study("dave2")
+    model = build_model(dave2.driving_config()).eval()
+    assert model.input_rows == (60, 135)
+    frames = RNG.integers(0, 256, (40, 160, 320, 3), dtype=np.uint8)
+    source = model.predict(frames)[:, 0]
+    names = ["MR1", "MR2", "MR4", "MR5"]
+    scores = MetamorphicSuite(model, [get_mr(n) for n in names]).score(frames, seed=1, batch_size=33)
+    for name in names:
+        relation = get_mr(name)
+        whole = model.predict(relation.transform_batch(frames, None))[:, 0]
+        assert np.allclose(scores[name], np.abs(relation.expected(source) - whole), rtol=1e-5, atol=1e-6)
+    noise = MetamorphicSuite(model, [get_mr("MR3")])
+    offline = noise.score(frames, seed=2, batch_size=64)["MR3"]
+    noise.start_episode(2)
+    online = np.concatenate([noise.score_all(frames[i:i + 5])[:, 0] for i in range(0, 40, 5)])
+    assert np.allclose(online, offline, rtol=1e-5, atol=1e-7) and offline.max() > 0

@@ -74,6 +74,12 @@ class MarmotModel(torch.nn.Module, PyTorchModelHubMixin, library_name="marmot_hu
         return self.config.architecture
 
     @property
+    def input_rows(self) -> tuple[int, int] | None:
+        """The rows [top, bottom) of the camera frame `preprocess` reads, None for all of them: a
+        follow-up frame need be transformed only there (`MetamorphicSuite`)."""
+        return None
+
+    @property
     def steering_index(self) -> int:
         """Column of the steering command in `predict`'s output."""
         return self.action_names.index(self.steering)

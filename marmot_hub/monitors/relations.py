@@ -14,11 +14,16 @@ from marmot_hub.errors import unknown
 
 @dataclass(frozen=True)
 class MetamorphicRelation:
-    """transform(frames (N,H,W,3) uint8, rng) -> follow-up frames; expected(source steering) -> follow-up steering."""
+    """transform(frames (N,H,W,3) uint8, rng) -> follow-up frames; expected(source steering) -> follow-up steering.
+
+    row_reach: how many rows above and below a follow-up row the transform reads (0: it works on
+    each pixel or each row alone), so that only the rows the model reads need transforming; None
+    (the default): a row may depend on the whole frame, which is then always transformed."""
 
     name: str
     transform_batch: Callable[[np.ndarray, np.random.Generator], np.ndarray]
     expected: Callable[[np.ndarray], np.ndarray] = lambda steering: steering
+    row_reach: int | None = None
 
     def transform(self, frame: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         """One frame (H, W, 3) -> its follow-up (SPEC §12)."""
@@ -42,7 +47,7 @@ def increase_contrast(frames, rng, saturation: int = 50):
     """HSV (OpenCV), saturation of every pixel set to `saturation`, back to RGB."""
     hsv = cv2.cvtColor(as_rows(frames), cv2.COLOR_RGB2HSV)
     hsv[..., 1] = saturation
-    return cv2.cvtColor(hsv, cv2.COLOR_HSV2RGB).reshape(frames.shape)
+    return cv2.cvtColor(hsv, cv2.COLOR_HSV2RGB, dst=hsv).reshape(frames.shape)  # in place: no second buffer
 
 
 def add_noise(frames, rng, max_rate: float = 0.2):
@@ -59,10 +64,13 @@ def add_noise(frames, rng, max_rate: float = 0.2):
     bits = rng.bit_generator.random_raw(-(-frames.size // 4)).view("<u2")[:frames.size].reshape(flat.shape)
     span = 2 * max_rate * 255
     offset = cv2.convertScaleAbs(bits, alpha=span / 2**16, beta=span / 2**17)
-    return cv2.addWeighted(flat, 1.0, offset, 1.0, -span / 2).reshape(frames.shape)
+    return cv2.addWeighted(flat, 1.0, offset, 1.0, -span / 2, dst=offset).reshape(frames.shape)
 
 
-def blur(frames, rng, ksize: tuple[int, int] = (1, 5)):
+BLUR_KSIZE = (1, 5)  # OpenCV's (width, height)
+
+
+def blur(frames, rng, ksize: tuple[int, int] = BLUR_KSIZE):
     """Normalised box filter, OpenCV `blur` with ksize (1, 5): 1 pixel wide, 5 rows tall."""
     out = np.empty_like(frames)
     for frame, blurred in zip(frames, out):
@@ -83,9 +91,9 @@ def register_mr(relation: MetamorphicRelation) -> MetamorphicRelation:
     return relation
 
 
-for _mr in (MetamorphicRelation("MR1", reduce_brightness), MetamorphicRelation("MR2", increase_contrast),
-            MetamorphicRelation("MR3", add_noise), MetamorphicRelation("MR4", blur),
-            MetamorphicRelation("MR5", flip, expected=lambda steering: -steering)):
+for _mr in (MetamorphicRelation("MR1", reduce_brightness, row_reach=0), MetamorphicRelation("MR2", increase_contrast, row_reach=0),
+            MetamorphicRelation("MR3", add_noise, row_reach=0), MetamorphicRelation("MR4", blur, row_reach=BLUR_KSIZE[1] // 2),
+            MetamorphicRelation("MR5", flip, expected=lambda steering: -steering, row_reach=0)):
     register_mr(_mr)
 
 

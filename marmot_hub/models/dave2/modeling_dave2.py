@@ -92,7 +92,7 @@ class Dave2Net(MarmotModel):
         size = tuple(cfg.input_shape)[::-1]
 
         def yuv(f):
-            crop = np.ascontiguousarray(f[cfg.crop_top:FRAME_SHAPE[0] - cfg.crop_bottom])
+            crop = np.ascontiguousarray(f[slice(*self.input_rows)])
             return cv2.cvtColor(cv2.resize(crop, size, interpolation=cv2.INTER_AREA), cv2.COLOR_RGB2YUV)
 
         images = np.stack([yuv(f) for f in frames]) if len(frames) else np.zeros((0, *cfg.input_shape, 3), np.uint8)
@@ -110,9 +110,15 @@ class Dave2Net(MarmotModel):
         return in_batches(lambda chunk: self(self.preprocess(chunk)).numpy(), check_frames(frames, FRAME_SHAPE))
 
     @property
+    def input_rows(self) -> tuple[int, int]:
+        """The rows of the camera frame the crop keeps."""
+        return self.config.crop_top, FRAME_SHAPE[0] - self.config.crop_bottom
+
+    @property
     def input_span(self) -> tuple[int, int]:
         """Rows and columns of the camera frame the input covers (augmentations scale by them)."""
-        return FRAME_SHAPE[0] - self.config.crop_top - self.config.crop_bottom, FRAME_SHAPE[1]
+        top, bottom = self.input_rows
+        return bottom - top, FRAME_SHAPE[1]
 
     def training_loss(self, images, labels):
         """MSE (ThirdEye's recipe; MAE for DeepCrime's LCH), plus any regularisation RAW added.
