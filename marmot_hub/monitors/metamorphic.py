@@ -24,7 +24,7 @@ class MetamorphicSuite:
     transformed on as many threads as torch uses (the transforms' OpenCV and numpy calls release
     the GIL; MR3's noise draw is one thread's work per block). The streams are SFC64, numpy's
     fastest generator. A relation that reads only nearby rows (`row_reach`) transforms only the
-    rows the model reads (Dave-2 crops away 85 of 160): the model sees the same follow-up."""
+    rows the model reads (Dave-2 keeps rows 60..135): the model sees the same follow-up."""
 
     def __init__(self, model, relations: list[MetamorphicRelation]):
         self.model, self.relations = model, list(relations)
