@@ -77,6 +77,15 @@ def test_blur_is_a_1x5_mean():
     assert np.abs(out[2:-2] - expected).max() <= 0.5 + 1e-9
 
 
+@pytest.mark.parametrize("shape", [(6, 79, 40, 3), (1, 12, 16, 3), (5, 3, 7, 3), (3, 1, 4, 3), (4, 4, 6, 3), (2, 5, 5, 3)])
+def test_blur_of_a_batch_is_each_frame_blurred_alone(shape):
+    """The batch is blurred as one tall image; each frame's top and bottom rows must still get the
+    frame's own border, even when the frame is shorter than the kernel."""
+    frames = RNG.integers(0, 256, shape, dtype=np.uint8)
+    expected = np.stack([cv2.blur(frame, (1, 5)) for frame in frames])
+    assert np.array_equal(get_mr("MR4").transform_batch(frames, None), expected)
+
+
 def test_flip_and_its_output_relation():
     image = RNG.integers(0, 256, (120, 160, 3), dtype=np.uint8)
     mr5 = get_mr("MR5")
