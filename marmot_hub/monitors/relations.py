@@ -77,7 +77,8 @@ def blur(frames, rng, ksize: tuple[int, int] = BLUR_KSIZE):
     One OpenCV call blurs the whole batch stacked as one tall image, which gives every row whose
     window stays inside its frame; the rows within reach of a frame's top or bottom are redone from
     the frames' edge strips laid side by side (a kernel 1 pixel wide never mixes columns), so each
-    frame gets its own border, as alone. Per-frame calls cost twice as much."""
+    frame gets its own border, as alone. Per-frame calls cost up to twice as much (OpenCV threads
+    each small call; measured on two cores, see the README's micro-benchmarks)."""
     assert ksize[0] == 1, "frames side by side need a kernel 1 pixel wide"
     n, height, width, channels = frames.shape
     reach, out = ksize[1] // 2, cv2.blur(as_rows(frames), ksize).reshape(frames.shape)
