@@ -131,7 +131,9 @@ def bench_monitors(case, frames: int = 200, rounds: int = 5) -> dict:
     follow-up pass per frame), and per MR offline_over_forward, the ratio of the two; mr_frame_loop_fps: one MR scored frame by frame with
     separate source and follow-up inferences, as the reference scripts do; mr_all_offline_fps:
     frames/s of all five MRs scored offline in one call (compare with mr_frame_loop_fps / 5, the
-    reference loop running the five monitors in turn). The report is about ratios, and the host's
+    reference loop running the five monitors in turn); mr_all_online_floor_ms: one `predict` of a
+    batch of the frame and as many copies as there are relations, what scoring all of them online
+    costs at the least (the transforms free). The report is about ratios, and the host's
     load drifts: every timing runs once per round, all of them interleaved, and the best of the
     rounds is kept (as timeit does). offline_over_forward is the median ratio of RATIO_PAIRS x
     rounds pairs, each an MR's offline timing right after the driving model's, which a burst of
@@ -163,8 +165,9 @@ def bench_monitors(case, frames: int = 200, rounds: int = 5) -> dict:
         return abs(relation.expected(source) - follow)
 
     recorded = driving.predict(images)
+    batch = 1 + len(RELATIONS)  # the source and every follow-up
     online = {"driving": (None, lambda im: driving.predict(im[None])), "mr_all": (suite, lambda im: suite.score_all(im[None])),
-              "loop": (None, reference_loop),
+              "floor": (None, lambda im: driving.predict(np.repeat(im[None], batch, axis=0))), "loop": (None, reference_loop),
               **{name: (monitor, monitor.score_frame) for name, monitor in monitors.items()}}
     for monitor in (suite, *monitors.values()):
         monitor.score(images[:8], recorded[:8])  # warm-up
@@ -191,6 +194,7 @@ def bench_monitors(case, frames: int = 200, rounds: int = 5) -> dict:
     result = {"driving_model_online_ms": best_online["driving"]["ms_per_frame"],
               "driving_model_offline_fps": best_offline["driving"],
               "mr_all_online_ms": best_online["mr_all"]["ms_per_frame"],
+              "mr_all_online_floor_ms": best_online["floor"]["ms_per_frame"],
               "mr_frame_loop_fps": round(1000 / best_online["loop"]["ms_per_frame"], 1),
               "mr_all_offline_fps": best_offline["mr_all"],
               "monitors": {name: {"online_ms": best_online[name]["ms_per_frame"], "offline_fps": best_offline[name],

@@ -207,7 +207,8 @@ def test_bench_monitors_reports_every_key_of_spec_12():
     from marmot_hub.bench import bench_monitors
 
     result = bench_monitors(LEOROVER, frames=4, rounds=1)
-    assert {"driving_model_online_ms", "mr_all_online_ms", "mr_frame_loop_fps", "mr_all_offline_fps"} <= set(result)
+    assert {"driving_model_online_ms", "mr_all_online_ms", "mr_all_online_floor_ms", "mr_frame_loop_fps",
+            "mr_all_offline_fps"} <= set(result)
     assert list(result["monitors"]) == list(MONITOR_NAMES)
     for row in result["monitors"].values():
         assert row["online_ms"] > 0 and row["offline_fps"] > 0 and row["rss_mb"] > 0
