@@ -78,13 +78,20 @@ class EvaluationRecording:
     threshold: int = 7  # nominal laps of the first circuit that set the thresholds
     nominal: dict[str, int] = field(default_factory=dict)  # nominal drives per circuit
     nominal_laps: float | None = None  # laps of each nominal drive (None: `laps`)
+    # laps of the drives aimed at the misbehaving set, which end a few frames after their OOB (None:
+    # `laps`): the paper drove them until the out-of-bounds, its external anomalies lasting until then
+    misbehaving_laps: float | None = None
     external_filter: CorruptionDrives = field(default_factory=CorruptionDrives)
     external_environmental: EnvironmentalDrives = field(default_factory=EnvironmentalDrives)
     internal_per_config: int = 5  # drives per mutant configuration, its models taking turns
 
-    def drive_laps(self, group: str) -> float:
-        """How far a drive of a group goes."""
-        return self.nominal_laps if group == "nominal" and self.nominal_laps is not None else self.laps
+    def drive_laps(self, drive: Drive) -> float:
+        """How far a drive goes (at most: a lab drive ends at its OOB)."""
+        if drive.group == "nominal" and self.nominal_laps is not None:
+            return self.nominal_laps
+        if drive.target == "misbehaving" and self.misbehaving_laps is not None:
+            return self.misbehaving_laps
+        return self.laps
 
 
 @dataclass

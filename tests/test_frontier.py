@@ -198,3 +198,20 @@ def test_searched_mutants_are_left_to_the_search_and_every_preset_loads():
         explicit = {(m.operator, m.parameter) for m in recipe.misbehaving + recipe.non_misbehaving if m.parameter != "auto"}
         assert planned == explicit and recipe.search.laps >= 1
     assert {m.operator for m in load_recipe("mutants", "paper", case).misbehaving} == {"HLR", "TAN", "TCL", "TUD", "TRD", "HNE"}
+
+
+def test_drives_aimed_at_misbehaving_may_go_on_until_their_oob():
+    """The paper drove its anomaly recordings until the out-of-bounds: `misbehaving_laps` is how far
+    a drive aimed at the misbehaving set may go; the same drive cut at one lap is its beginning."""
+    from marmot_hub.case_studies import get_case_study
+
+    lab = get_case_study("leorover").world
+    cfg = EvaluationRecording(circuits=["circuit-1"], laps=1.0, nominal_laps=0.5, misbehaving_laps=2.0)
+    aimed = {target: Drive("external_filter", "circuit-1", "leorover-dnn", target, "fog", "2")
+             for target in ("misbehaving", "non_misbehaving")}
+    assert [cfg.drive_laps(d) for d in (*aimed.values(), Drive("nominal", "circuit-1", "leorover-dnn"))] == [2.0, 1.0, 0.5]
+    long, short = (lab.run_episode(lab.evaluation_scenario(cfg, d, np.random.default_rng(3)), lab.expert(), 3)
+                   for d in aimed.values())
+    assert (long.laps_completed, short.laps_completed, long.oob_frame) == (2, 1, None)
+    np.testing.assert_array_equal(long.frames["image"][:short.num_frames], short.frames["image"])
+    np.testing.assert_array_equal(long.frames["action"][:short.num_frames], short.frames["action"])

@@ -8,8 +8,10 @@ severity 0 to its cap, an environmental kind over the world's scale for it: 0 to
 ThirdEye's 10 to 100 % for weather) finds the weakest intensity that makes it leave the road
 in >= 80 % of the laps (misbehaving) and the strongest one probed where it does in <= 20 %
 (non-misbehaving). A probe is the evaluation drive itself (same start and jitter), cut to
-`probe_laps` of a lap with the anomaly from its first frame: about the exposure of an
-evaluation drive, whose corruption starts 20 s into one lap (weather holds from the start).
+`probe_laps` of a lap with the anomaly from its first frame: about the exposure of a one-lap
+evaluation drive, whose corruption starts 20 s in (weather holds from the start), so a
+non-misbehaving intensity stays on the road there; a drive aimed at the misbehaving set may go
+on until its OOB (`misbehaving_laps`), longer exposed than the probes that found its intensity.
 """
 
 from __future__ import annotations

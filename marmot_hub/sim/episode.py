@@ -105,7 +105,7 @@ class LabWorld:
             environment = (anomaly,)
             start = (anomaly.position - cfg.external_environmental.lead + 0.05 * start) % 1.0
         return Scenario(
-            drive.circuit, laps=cfg.drive_laps(drive.group), start=start,
+            drive.circuit, laps=cfg.drive_laps(drive), start=start,
             start_lateral=float(rng.uniform(-cfg.start_lateral, cfg.start_lateral)),
             start_heading=float(rng.uniform(-cfg.start_heading, cfg.start_heading)),
             corruption=corruption, environment=environment,

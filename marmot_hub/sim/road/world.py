@@ -93,7 +93,7 @@ class RoadWorld:
         weather = None
         if drive.group == "external_environmental":
             weather = self.environmental(f"{drive.anomaly}:{drive.severity}" if drive.severity else drive.anomaly)
-        return RoadScenario(drive.circuit, laps=cfg.drive_laps(drive.group),
+        return RoadScenario(drive.circuit, laps=cfg.drive_laps(drive),
                             start_lateral=float(rng.uniform(-cfg.start_lateral, cfg.start_lateral)),
                             start_heading=float(rng.uniform(-cfg.start_heading, cfg.start_heading)), weather=weather)
 

@@ -19,6 +19,7 @@ calibration:
 evaluation:
   circuits: [circuit-1, circuit-2]
   laps: 1.0
+  misbehaving_laps: 2.0  # drives aimed at the misbehaving set: until their OOB, at most two laps
   threshold: 7
   nominal: {circuit-1: 30, circuit-2: 35}
   external_filter:

@@ -20,6 +20,9 @@ calibration:
 evaluation:
   circuits: [circuit-1, circuit-2]
   laps: 1.0
+  # The paper drove its anomaly recordings until the out-of-bounds: a drive aimed at the misbehaving
+  # set goes on for up to two laps and ends at its OOB (the others drive one lap).
+  misbehaving_laps: 2.0
   threshold: 3
   nominal: {circuit-1: 3, circuit-2: 3}
   external_filter:
