@@ -204,11 +204,11 @@ def test_drives_aimed_at_misbehaving_may_go_on_until_their_oob():
     """The paper drove its anomaly recordings until the out-of-bounds: `misbehaving_laps` is how far
     a drive aimed at the misbehaving set may go; the same drive cut at one lap is its beginning."""
     from marmot_hub.case_studies import get_case_study
+    from marmot_hub.record import TARGETS
 
     lab = get_case_study("leorover").world
     cfg = EvaluationRecording(circuits=["circuit-1"], laps=1.0, nominal_laps=0.5, misbehaving_laps=2.0)
-    aimed = {target: Drive("external_filter", "circuit-1", "leorover-dnn", target, "fog", "2")
-             for target in ("misbehaving", "non_misbehaving")}
+    aimed = {target: Drive("external_filter", "circuit-1", "leorover-dnn", target, "fog", "2") for target in TARGETS}
     assert [cfg.drive_laps(d) for d in (*aimed.values(), Drive("nominal", "circuit-1", "leorover-dnn"))] == [2.0, 1.0, 0.5]
     long, short = (lab.run_episode(lab.evaluation_scenario(cfg, d, np.random.default_rng(3)), lab.expert(), 3)
                    for d in aimed.values())
