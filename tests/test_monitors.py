@@ -10,6 +10,7 @@ import torch
 from marmot_hub.case_studies import get_case_study
 from marmot_hub.errors import MarmotError
 from marmot_hub.models import LeoRoverConfig, LeoRoverNet, SelfOracleAutoencoder, build_model
+from marmot_hub.monitors import mc_dropout
 from marmot_hub.monitors import (BUILT_IN, MONITOR_NAMES, LiveMonitor, MetamorphicSuite, MonitorContext, ar_filter, build_monitor,
                                  checked_scores, false_alarm_threshold, gamma_threshold, get_mr, paper_threshold)
 from marmot_hub.sim.episode import Scenario, build_world
@@ -161,6 +162,35 @@ def test_mc_dropout_passes_differ_and_reset_per_episode(models):
     frames = road_frames(4)
     assert (monitor.score(frames, seed=1) > 0).all()
     assert not np.allclose(monitor.score(frames, seed=1), monitor.score(frames, seed=2))
+
+
+def test_mc_dropout_is_the_spread_of_its_thinned_networks(models, monkeypatch):
+    """Pass p is the network with every dropout's output times its p-th mask (drawn once per episode
+    from the seed, in layer order), however the monitor lays the passes out in memory."""
+    monkeypatch.setattr(mc_dropout, "bf16_supported", lambda: False)  # the reference below runs in fp32
+    monitor = build_monitor("MCDropout", MonitorContext(models))
+    model, frames = monitor.model, road_frames(12)
+    scores = monitor.score(frames, seed=4)
+    dropouts = [m for m in model.modules() if isinstance(m, torch.nn.Dropout)]
+    x, shapes = model.preprocess(frames), {}
+
+    def forward(hook):
+        handles = [d.register_forward_hook(hook) for d in dropouts]
+        with torch.no_grad():
+            out = model.eval()(x)[:, model.steering_index]
+        for handle in handles:
+            handle.remove()
+        return out
+
+    def record_shape(module, inputs, output):
+        shapes[module] = output.shape[1:]
+
+    forward(record_shape)
+    generator = torch.Generator().manual_seed(4)
+    masks = {d: (torch.rand((monitor.passes, 1, *shapes[d]), generator=generator) < 1 - d.p).float() / (1 - d.p)
+             for d in dropouts}
+    passes = [forward(lambda module, inputs, output, p=p: output * masks[module][p]) for p in range(monitor.passes)]
+    assert np.allclose(scores, torch.stack(passes).std(0, unbiased=False).numpy(), rtol=1e-4, atol=1e-6)
 
 
 def test_live_monitor_raises_alarms_through_the_callback(models):
