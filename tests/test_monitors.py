@@ -10,9 +10,8 @@ import torch
 from marmot_hub.case_studies import get_case_study
 from marmot_hub.errors import MarmotError
 from marmot_hub.models import LeoRoverConfig, LeoRoverNet, SelfOracleAutoencoder, build_model
-from marmot_hub.monitors import mc_dropout
 from marmot_hub.monitors import (BUILT_IN, MONITOR_NAMES, LiveMonitor, MetamorphicSuite, MonitorContext, ar_filter, build_monitor,
-                                 checked_scores, false_alarm_threshold, gamma_threshold, get_mr, paper_threshold)
+                                 checked_scores, false_alarm_threshold, gamma_threshold, get_mr, mc_dropout, paper_threshold)
 from marmot_hub.sim.episode import Scenario, build_world
 
 RNG = np.random.default_rng(0)

@@ -5,10 +5,10 @@ their dropout masks once per episode from its seed and share them over all its f
 still gets `passes` differently thinned networks, and a frame scores the same online and in a
 batch (masks drawn per forward pass would depend on the batch size). What comes before the first
 dropout layer sees the same input in every pass, so it runs once and the first masks make the
-passes' copies of its output (a third of the cost of a Dave-2 pass, a fifth of a LeoRover one). The passes run in bf16 where
-the CPU has bf16 units: 1.5x faster, and the scores of an episode correlate with fp32 ones at
-0.99999 (the spread between passes is far above bf16's rounding; MR scores, small differences of
-nearly equal outputs, stay in fp32).
+passes' copies of its output (a third of the cost of a Dave-2 pass, a fifth of a LeoRover one).
+The passes run in bf16 where the CPU has bf16 units: 1.5x faster, and the scores of an episode
+correlate with fp32 ones at 0.99999 (the spread between passes is far above bf16's rounding; MR
+scores, small differences of nearly equal outputs, stay in fp32).
 """
 
 import numpy as np
@@ -20,7 +20,7 @@ from marmot_hub.monitors.base import Monitor
 
 # Thinned networks per forward pass (frames x passes). 128 ran fastest on 2 cores in bf16 for both
 # case studies' models: 8 frames of 16 passes, against 2 at the plain models' 32 (4.8-4.9 ms per frame
-# against 6.4-6.7; 16 frames: 5.6-6.6); the scores do not depend on it.
+# against 6.4-7.4; 16 frames: 5.6-6.6); the scores do not depend on it.
 PASS_BATCH = 128
 
 
