@@ -9,6 +9,7 @@ import torch
 from marmot_hub.case_studies import get_case_study
 from marmot_hub.errors import MarmotError
 from marmot_hub.models import ARCHITECTURES, Dave2Net, LeoRoverConfig, LeoRoverNet, SelfOracleAutoencoder, load_model
+from marmot_hub.models.dropout import IntegerMaskDropout
 from marmot_hub.training.augment import selforacle_augment
 from marmot_hub.training.mutations import Mutation, apply_mutation
 from marmot_hub.training.trainer import FitConfig, fit
@@ -150,6 +151,27 @@ def test_fit_learns_and_is_deterministic():
     assert first[0].val_loss < 0.5 * 0.7 * 0.0625  # well below predicting the mean angular command
     assert first[0].val_loss == second[0].val_loss
     assert all(torch.equal(first[1][k], second[1][k]) for k in first[1])
+
+
+@pytest.mark.parametrize("layout", ["channels_last", "transposed"])
+def test_integer_mask_dropout_keeps_1_minus_p_and_the_expected_value(layout):
+    x = torch.rand(16, 24, 58, 78) + 0.5
+    x = x.contiguous(memory_format=torch.channels_last) if layout == "channels_last" else x.transpose(2, 3)
+    x.requires_grad_()
+    dropout = IntegerMaskDropout(0.05).train()
+    torch.manual_seed(3)
+    out = dropout(x)
+    kept = out != 0
+    assert abs(kept.float().mean().item() - 0.95) < 1e-3  # 1.7 M elements: the kept fraction's std is 1.7e-4
+    scale = (out[kept] / x[kept]).detach()
+    assert torch.allclose(scale, scale[0]) and abs(scale[0].item() * 0.95 - 1) < 3e-5  # kept values scaled by 1 / 0.95
+    assert out.shape == x.shape and out.stride() == (x.stride() if layout == "channels_last" else x.contiguous().stride())
+    out.sum().backward()
+    assert torch.equal(x.grad != 0, kept) and torch.allclose(x.grad[kept], scale[0])
+    torch.manual_seed(3)
+    assert torch.equal(dropout(x), out)  # torch's seeded generator: a seeded training repeats
+    assert not torch.equal(dropout(x), out)
+    assert dropout.eval()(x) is x and torch.equal(IntegerMaskDropout(1.0).train()(x), torch.zeros_like(x))
 
 
 def test_architecture_is_named_once_by_the_config():

@@ -11,6 +11,7 @@ import torch
 from torch import nn
 
 from marmot_hub.models.dave2.configuration_dave2 import Dave2Config
+from marmot_hub.models.dropout import IntegerMaskDropout
 from marmot_hub.models.hub import MarmotModel, check_frames, in_batches
 
 FRAME_SHAPE = (160, 320, 3)  # the Udacity simulator's camera frame
@@ -67,7 +68,7 @@ class Dave2Net(MarmotModel):
             if index in config.layer_regularisation:
                 self.regularised.append((layer.weight, config.layer_regularisation[index]))
             act = ACTIVATIONS[config.layer_activation.get(index, config.activation)]()
-            return [layer, act] + ([nn.Dropout(every)] if every else [])
+            return [layer, act] + ([IntegerMaskDropout(every)] if every else [])
 
         layers, channels = [], 3
         for out, kernel, stride in CONVOLUTIONS:

@@ -10,6 +10,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from marmot_hub.models.dropout import IntegerMaskDropout
 from marmot_hub.models.hub import MarmotModel, check_frames, in_batches
 from marmot_hub.models.leorover.configuration_leorover import LeoRoverConfig
 
@@ -32,7 +33,7 @@ class LeoRoverNet(MarmotModel):
         for out, kernel, stride in ((24, 5, 2), (32, 5, 2), (64, 5, 2), (64, 3, 2), (64, 3, 1)):
             layers += [nn.Conv2d(channels, out, kernel, stride), nn.ReLU(inplace=True)]  # in place: no fresh MBs per batch
             if conv_drop:
-                layers.append(nn.Dropout(conv_drop))
+                layers.append(IntegerMaskDropout(conv_drop))
             channels = out
         self.features = nn.Sequential(*layers, nn.Flatten())
         self.dense = nn.Sequential(nn.Linear(64 * 3 * 6, 100), nn.ReLU(), nn.Dropout(config.dropout),
