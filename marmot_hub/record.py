@@ -81,6 +81,7 @@ class EvaluationRecording:
     # laps of the drives aimed at the misbehaving set, which end a few frames after their OOB (None:
     # `laps`): the paper drove them until the out-of-bounds, its external anomalies lasting until then
     misbehaving_laps: float | None = None
+    internal_laps: float | None = None  # laps of each mutant's drive, whatever its aim (None: by its aim)
     external_filter: CorruptionDrives = field(default_factory=CorruptionDrives)
     external_environmental: EnvironmentalDrives = field(default_factory=EnvironmentalDrives)
     internal_per_config: int = 5  # drives per mutant configuration, its models taking turns
@@ -89,6 +90,8 @@ class EvaluationRecording:
         """How far a drive goes (at most: a lab drive ends at its OOB)."""
         if drive.group == "nominal" and self.nominal_laps is not None:
             return self.nominal_laps
+        if drive.group == "internal" and self.internal_laps is not None:
+            return self.internal_laps
         if drive.target == "misbehaving" and self.misbehaving_laps is not None:
             return self.misbehaving_laps
         return self.laps

@@ -1,5 +1,6 @@
 """The frontier search's statistics: the exact test, bisection on a monotone toy, caps."""
 
+from dataclasses import replace
 from math import comb
 
 import numpy as np
@@ -202,7 +203,8 @@ def test_searched_mutants_are_left_to_the_search_and_every_preset_loads():
 
 def test_drives_aimed_at_misbehaving_may_go_on_until_their_oob():
     """The paper drove its anomaly recordings until the out-of-bounds: `misbehaving_laps` is how far
-    a drive aimed at the misbehaving set may go; the same drive cut at one lap is its beginning."""
+    a drive aimed at the misbehaving set may go; the same drive cut at one lap is its beginning.
+    `internal_laps` holds the mutants' drives to one length whatever their aim."""
     from marmot_hub.case_studies import get_case_study
     from marmot_hub.record import TARGETS
 
@@ -215,3 +217,5 @@ def test_drives_aimed_at_misbehaving_may_go_on_until_their_oob():
     assert (long.laps_completed, short.laps_completed, long.oob_frame) == (2, 1, None)
     np.testing.assert_array_equal(long.frames["image"][:short.num_frames], short.frames["image"])
     np.testing.assert_array_equal(long.frames["action"][:short.num_frames], short.frames["action"])
+    mutant = Drive("internal", "circuit-1", "mutant-tcl-0.5-1", "misbehaving", "TCL", "0.5")
+    assert cfg.drive_laps(mutant) == 2.0 and replace(cfg, internal_laps=0.5).drive_laps(mutant) == 0.5
