@@ -78,8 +78,9 @@ class EvaluationRecording:
     threshold: int = 7  # nominal laps of the first circuit that set the thresholds
     nominal: dict[str, int] = field(default_factory=dict)  # nominal drives per circuit
     nominal_laps: float | None = None  # laps of each nominal drive (None: `laps`)
-    # laps of the drives aimed at the misbehaving set, which end a few frames after their OOB (None:
-    # `laps`): the paper drove them until the out-of-bounds, its external anomalies lasting until then
+    # laps of the drives aimed at the misbehaving set (None: `laps`): the paper drove them until the
+    # out-of-bounds, its external anomalies lasting until then (a lab drive ends a few frames after
+    # its OOB; a road drive puts the car back on the road and goes on, as the Udacity simulator does)
     misbehaving_laps: float | None = None
     internal_laps: float | None = None  # laps of each mutant's drive, whatever its aim (None: by its aim)
     external_filter: CorruptionDrives = field(default_factory=CorruptionDrives)
