@@ -47,7 +47,7 @@ def test_expert_laps_both_ways_without_an_obe(reverse):
     assert episode.oob_frames == () and episode.laps_completed == 1
     assert np.abs(state[:, WORLD.state_names.index("cte")]).max() < 1.0
     speed = state[:, WORLD.state_names.index("speed")]
-    assert 25 < np.median(speed) <= 31  # ThirdEye's drive loop settles near 30 km/h
+    assert 25 < np.median(speed) <= 31  # ThirdEye's drive loop settles near the Udacity car's top speed, 30 mph
     assert episode.frames["image"].shape[1:] == CASE.image_shape
 
 

@@ -92,9 +92,9 @@ def test_handover_gives_the_expert_the_wheel_for_the_hold_time_then_the_model_ag
 def test_road_slow_brakes_to_the_capped_speed_and_stop_to_zero():
     speed = ROAD.world.state_names.index("speed")
     slow, driver, _ = _drive(ROAD, "slow", 150, 600, (0.0,), laps=0.2)
-    cap = driver.action.fraction * ROAD.world.car.max_speed_kmh
-    kmh = slow.frames["state"][:, speed]
-    assert kmh[150] > cap and kmh[150 + LATENCY + 60:600].max() <= cap + 0.1
+    cap = driver.action.fraction * ROAD.world.car.max_speed_mph
+    mph = slow.frames["state"][:, speed]
+    assert mph[150] > cap and mph[150 + LATENCY + 60:600].max() <= cap + 0.1
     stop, _, _ = _drive(ROAD, "stop", 150, 151, (0.0,), laps=0.2)
     assert stop.stopped and stop.frames["state"][-1, speed] < 1.0 and stop.num_frames < 150 + LATENCY + 3 * ROAD.fps
 

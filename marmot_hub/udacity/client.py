@@ -95,7 +95,7 @@ def drive_through_server(url: str, world, scenario, seed: int, max_frames: int |
             raise MarmotError(f"the server greeted with {event!r}, not the zero 'steer' command")
         steering = throttle = 0.0
         while (max_frames is None or drive.t < max_frames) and drive.observe():
-            values = {"speed": drive.speed_kmh, "cte": drive.cte, "lap": drive.lap, "waypoint": drive.waypoint,
+            values = {"speed": drive.speed_mph, "cte": drive.cte, "lap": drive.lap, "waypoint": drive.waypoint,
                       "crash": int(drive.oob), "tot_obes": len(drive.oob_frames) + drive.oob, "tot_crashes": 0,
                       "distance": drive.distance, "sim_time": int(drive.t * world.dt * 1000),
                       "ang_diff": float(np.degrees(drive.heading_error)), "brake": 0}

@@ -16,7 +16,7 @@ from marmot_hub.errors import MarmotError, unknown
 from marmot_hub.sim.drivers import ModelDriver
 from marmot_hub.sim.episode import Episode
 from marmot_hub.sim.render import CameraConfig
-from marmot_hub.sim.road.car import KMH, CarConfig
+from marmot_hub.sim.road.car import MPH, CarConfig
 from marmot_hub.sim.road.drivers import RoadExpert, RoadExpertConfig
 from marmot_hub.sim.road.render import RoadRenderer, bake_ground
 from marmot_hub.sim.road.track import RoadTrack, RoadTrackSpec, get_track
@@ -185,8 +185,8 @@ class RoadDrive:
         return abs(self.cte) > self.track.boundary
 
     @property
-    def speed_kmh(self) -> float:
-        return self.speed * KMH
+    def speed_mph(self) -> float:
+        return self.speed * MPH
 
     @property
     def lap(self) -> int:
@@ -201,7 +201,7 @@ class RoadDrive:
         """Record the frame with the driver's label, then apply the executed steering and throttle."""
         pose, out, track = self.pose, self.out, self.track
         out["state"].append([pose[0], pose[1], pose[2], self.progress / track.length, self.cte, self.heading_error,
-                             self.speed_kmh, steering, throttle])
+                             self.speed_mph, steering, throttle])
         out["action"].append(label)
         out["anomaly"].append(self.scenario.weather is not None)
         out["oob"].append(self.oob)
@@ -232,6 +232,6 @@ def run_episode(scenario: RoadScenario, driver, seed: int, world: RoadWorld, sid
     while not stopped and drive.observe():
         label, executed = driver.act(drive.image, drive.pose)
         steering, cap = float(executed[0]), getattr(driver, "speed_cap", 1.0)
-        drive.act(label, steering, world.car.throttle(steering, drive.speed_kmh, cap))
+        drive.act(label, steering, world.car.throttle(steering, drive.speed_mph, cap))
         stopped = cap == 0.0 and drive.speed == 0.0
     return replace(drive.episode(), stopped=stopped)
