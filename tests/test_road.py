@@ -11,7 +11,7 @@ import torch
 from marmot_hub.case_studies import get_case_study
 from marmot_hub.errors import MarmotError
 from marmot_hub.models import Dave2Config, Dave2Net, build_model, load_model
-from marmot_hub.sim.road.car import CarConfig
+from marmot_hub.sim.road.car import MPH, CarConfig
 from marmot_hub.sim.road.track import SPACING
 from marmot_hub.sim.road.weather import Weather
 from marmot_hub.sim.road.world import RoadScenario
@@ -48,6 +48,8 @@ def test_expert_laps_both_ways_without_an_obe(reverse):
     assert np.abs(state[:, WORLD.state_names.index("cte")]).max() < 1.0
     speed = state[:, WORLD.state_names.index("speed")]
     assert 25 < np.median(speed) <= 31  # ThirdEye's drive loop settles near the Udacity car's top speed, 30 mph
+    moved = np.linalg.norm(np.diff(state[:, :2], axis=0), axis=1) * WORLD.fps * MPH  # the car's own motion
+    assert abs(np.median(moved) - np.median(speed)) < 0.5  # the state's speed is in mph, as the simulator's
     assert episode.frames["image"].shape[1:] == CASE.image_shape
 
 
