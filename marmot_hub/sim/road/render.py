@@ -31,8 +31,8 @@ RGB = {
     "trunk": (86, 64, 44), "crown": (46, 92, 42), "snow": (236, 240, 244), "hood": (34, 37, 44),
 }
 TREES_PER_HECTARE = 6.0
-TREE_RANGE = 150.0
-PARTICLE_LAYERS_PER_SECOND = 30  # rain or snow: a new layer of falling particles this often  # m: trees farther away are lost in the haze
+TREE_RANGE = 150.0  # m: trees farther away are lost in the haze
+PARTICLE_LAYERS_PER_SECOND = 30  # rain or snow: a new layer of falling particles this often
 
 
 @dataclass(frozen=True)
