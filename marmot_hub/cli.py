@@ -149,9 +149,10 @@ def _follow_up_driver(model, mr_name: str, seed: int):
 
 
 def cmd_train(args):
-    from marmot_hub.training.zoo import train_zoo
+    from marmot_hub.training.zoo import train_companions, train_zoo
 
-    index = train_zoo(args.preset, args.out, _run_case_study(args, args.out), _executor(args))
+    train = train_companions if args.companions else train_zoo
+    index = train(args.preset, args.out, _run_case_study(args, args.out), _executor(args))
     print(f"{len(index)} models in {args.out / 'models'} (index.json)")
 
 
@@ -339,6 +340,9 @@ def build_parser() -> argparse.ArgumentParser:
     case_study_option(p)
     p.add_argument("--preset", required=True, help="recipe section of the case study's recipes: smoke, quick or paper")
     p.add_argument("--out", required=True, type=Path, help="run folder")
+    p.add_argument("--companions", action="store_true",
+                   help="train instead the seeds and MC-dropout model of each mutant whose evaluation drive left the road, "
+                        "as the preset's mutants recipe asks (`companion_seeds`; needs the evaluation datasets)")
     executor_options(p)
     p.set_defaults(func=cmd_train)
 

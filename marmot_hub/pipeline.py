@@ -1,7 +1,8 @@
 """`marmot benchmark`: every stage in order, each cached by a marker written when it completes.
 
 record -> train -> calibrate (anomaly intensities at the model's frontier) -> mutate (mutant
-search) -> evalrecord (closed-loop evaluation recordings) -> score -> evaluate. A stage's
+search) -> evalrecord (closed-loop evaluation recordings) -> companions (the Ensemble and MC-dropout
+models of the mutants whose drive left the road, where the preset asks for them) -> score -> evaluate. A stage's
 outputs are complete before its marker is written; a stage cut off halfway resumes (recordings,
 models, per-dataset scores) or is redone (evaluation) on the next run."""
 
@@ -20,7 +21,7 @@ from marmot_hub.files import RUN_LOCK, locked, write_json_atomic
 from marmot_hub.frontier.calibration import calibrate_anomalies
 from marmot_hub.frontier.mutants import search_mutants
 from marmot_hub.record import load_preset, record_evaluation, record_training
-from marmot_hub.training.zoo import train_zoo
+from marmot_hub.training.zoo import train_companions, train_zoo
 
 STAGES_DIR = ".stages"
 SETTINGS = "settings"  # RUN/.stages/settings.json: the preset, seed and torch threads a run computes with
@@ -84,6 +85,7 @@ def _run_stages(preset_name: str, preset, out: Path, case, seed: int, executor: 
         "mutate": lambda: {"mutants": len(search_mutants(out, preset_name, preset.evaluation, case, seed, executor))},
         "evalrecord": lambda: {"datasets": [str(p) for p in record_evaluation(preset, out, case, seed, resume=True,
                                                                              executor=executor)]},
+        "companions": lambda: {"models": len(train_companions(preset_name, out, case, executor))},
         "score": lambda: {"rows": len(score_run(out, executor=executor))},
         "evaluate": lambda: _headline(evaluate_run(out)),
     }

@@ -23,7 +23,7 @@ pytestmark = pytest.mark.slow
 
 def test_every_output_is_there_and_well_formed(smoke):
     run, out = smoke
-    for stage in ("record", "train", "calibrate", "mutate", "evalrecord", "score", "evaluate"):
+    for stage in ("record", "train", "calibrate", "mutate", "evalrecord", "companions", "score", "evaluate"):
         assert (run / ".stages" / f"{stage}.json").is_file()
         assert stage in out
     episodes = pd.read_parquet(run / "episodes.parquet")
@@ -61,7 +61,7 @@ def test_a_rerun_skips_every_finished_stage(smoke):
     run, _ = smoke
     code, out, err = marmot("benchmark", "--preset", "smoke", "--out", str(run))
     assert code == 0, err
-    assert all(f"{stage:>12}: cached" in out for stage in ("record", "train", "calibrate", "mutate", "evalrecord", "score", "evaluate"))
+    assert all(f"{stage:>12}: cached" in out for stage in ("record", "train", "calibrate", "mutate", "evalrecord", "companions", "score", "evaluate"))
     assert json.loads((run / ".stages" / "settings.json").read_text()) == {"preset": "smoke", "seed": 0, "threads": 1}
 
 

@@ -23,7 +23,7 @@ NOT_ON_MUTANTS = {"Ensemble", "MCDropout"}  # smoke trains one seed and no MC-dr
 
 def test_every_output_is_there_and_well_formed(dave2_smoke):
     run, out = dave2_smoke
-    assert all(f"{stage:>12}:" in out for stage in ("record", "train", "calibrate", "mutate", "evalrecord", "score", "evaluate"))
+    assert all(f"{stage:>12}:" in out for stage in ("record", "train", "calibrate", "mutate", "evalrecord", "companions", "score", "evaluate"))
     episodes = pd.read_parquet(run / "episodes.parquet")
     assert set(episodes["group"]) == {"nominal", "external_environmental", "internal"}
     assert set(episodes.loc[episodes["group"] == "internal", "anomaly"]) == {"RAW", "ACH", "RCD", "TCL", "LCH", "TRD"}
@@ -124,7 +124,7 @@ def test_a_rerun_skips_every_finished_stage(dave2_smoke):
     run, _ = dave2_smoke
     code, out, err = marmot("benchmark", "--case-study", "dave2", "--preset", "smoke", "--out", str(run))
     assert code == 0, err
-    assert all(f"{stage:>12}: cached" in out for stage in ("record", "train", "calibrate", "mutate", "evalrecord", "score", "evaluate"))
+    assert all(f"{stage:>12}: cached" in out for stage in ("record", "train", "calibrate", "mutate", "evalrecord", "companions", "score", "evaluate"))
 
 
 def test_annotations_record_every_oob_episode(dave2_smoke):
@@ -149,3 +149,53 @@ def test_supervise_drives_the_road_world_again(dave2_smoke, tmp_path):
     for r in result["results"]:
         assert r["prevented"] + r["still_failing"] == r["failures"]
     assert "## Supervision (closed loop)" in (run / "report.md").read_text()
+
+
+def test_companions_of_the_failing_mutants_are_the_models_a_larger_zoo_holds(dave2_smoke, tmp_path, monkeypatch):
+    """`companion_seeds` (quick: 3; smoke: 0, so here patched to 2): after the evaluation drives, the
+    mutant configurations whose drive left the road get more seeds and an MC-dropout twin, the very
+    models (names, seeds, configs) of a zoo training that many seeds and twins for every mutant, and
+    with them the Ensemble and MC Dropout monitors of that drive."""
+    from dataclasses import replace
+
+    from marmot_hub.monitors import MonitorContext, build_monitor
+    from marmot_hub.training import zoo
+
+    run = dave2_smoke[0]
+    episodes = pd.read_parquet(run / "episodes.parquet")
+    failing = episodes.loc[(episodes["group"] == "internal") & episodes["misbehaved"], "driver"].tolist()
+    assert zoo.failing_mutants(run) == failing and failing
+    assert zoo.plan_companions("smoke", run, DAVE2) == []  # smoke asks for none
+
+    load_recipe = zoo.load_recipe
+    recipe = lambda family, preset, case, **changes: (  # noqa: E731
+        replace(load_recipe(family, preset, case), **changes) if family == "mutants" else load_recipe(family, preset, case))
+    monkeypatch.setattr(zoo, "load_recipe", lambda f, p, c: recipe(f, p, c, companion_seeds=2))
+    companions = zoo.plan_companions("smoke", run, DAVE2)
+    groups = list(dict.fromkeys(s.belongs_to for s in companions))
+    assert groups == list(dict.fromkeys(n.rsplit("-", 1)[0] for n in failing))
+    assert [s.name for s in companions] == [f"{g}-{k}" for g in groups for k in ("1", "2", "mcdropout")]
+    monkeypatch.setattr(zoo, "load_recipe", lambda f, p, c: recipe(f, p, c, models_per_config=2, mcdropout=True))
+    larger = {s.name: s for s in zoo.plan_zoo("smoke", DAVE2)}
+    for spec in companions:
+        if spec.name in larger:  # the ThirdEye mutants (a searched one's parameter comes from the search)
+            assert spec == larger[spec.name]
+    assert sum(s.name in larger for s in companions) >= 3
+
+    copy = tmp_path / "run"
+    for root in [*run.glob("datasets/training-*"), *run.glob("datasets/internal-*")]:
+        shutil.copytree(root, copy / "datasets" / root.name, copy_function=os.link)  # read, never written
+    driver = failing[0]
+    entries = [e for e in json.loads((run / "models" / "index.json").read_text()) if e["role"] != "mutant" or e["name"] == driver]
+    for entry in entries:
+        shutil.copytree(run / "models" / entry["name"], copy / "models" / entry["name"], copy_function=os.link)
+    (copy / "models" / "index.json").write_text(json.dumps(entries))
+    monkeypatch.setattr(zoo, "load_recipe", lambda f, p, c: recipe(f, p, c, companion_seeds=2))
+    monkeypatch.setattr(zoo, "failing_mutants", lambda _: [driver])  # the copy holds one of the failing mutants
+    trained = zoo.train_companions("smoke", copy, DAVE2)
+    assert [e["name"] for e in trained] == [s.name for s in companions if s.belongs_to == driver.rsplit("-", 1)[0]]
+    frames = next(iter_episodes(copy / "datasets" / "internal-lake"))[1]["image"][:8]
+    context = MonitorContext(copy / "models", driver)
+    for name in NOT_ON_MUTANTS:
+        scores = build_monitor(name, context).score(frames)
+        assert scores.shape == (8,) and np.isfinite(scores).all() and scores.max() > 0

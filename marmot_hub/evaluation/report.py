@@ -89,7 +89,8 @@ def render_report(metrics: dict, plots: list[Path], run: Path, case, calibration
     if unscored:
         out += ["**Not scored** (the run holds no models for the monitor to watch those drivers with, e.g. a mutant "
                 "trained with one seed has no ensemble and one without an MC-dropout twin no MC Dropout; the "
-                "paper preset trains them): " + "; ".join(unscored) + ".", ""]
+                "paper preset trains them for every mutant, a preset with `companion_seeds` for those whose drive "
+                "left the road): " + "; ".join(unscored) + ".", ""]
 
     out += ["## Thresholds", "", _table(["monitor", "threshold"], [[m, _fmt(metrics["thresholds"][m], 5)] for m in monitors]), ""]
 

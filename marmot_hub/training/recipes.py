@@ -55,6 +55,10 @@ class MutantRecipe:
     misbehaving: list[Mutation] = field(default_factory=list)
     non_misbehaving: list[Mutation] = field(default_factory=list)
     mcdropout: bool = True  # an MC-dropout counterpart per mutant configuration
+    # After the evaluation drives, every configuration whose drive left the road is trained up to
+    # this many seeds, with its MC-dropout counterpart: what the Ensemble and MC Dropout monitors
+    # of that drive need where `models_per_config` is 1 (0: nothing more is trained).
+    companion_seeds: int = 0
     augment_fraction: float = 0.0
     fit: FitConfig = field(default_factory=FitConfig)
 

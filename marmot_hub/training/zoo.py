@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import os
 import shutil
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import lru_cache
 from pathlib import Path
 
@@ -17,7 +17,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from marmot_hub.datasets import dataset_fingerprint, read_frames
+from marmot_hub.datasets import dataset_fingerprint, read_episodes, read_frames
 from marmot_hub.errors import MarmotError
 from marmot_hub.executor import SERIAL, Executor, Task
 from marmot_hub.faults import failpoint
@@ -197,5 +197,35 @@ def release_training_set() -> None:
 def train_zoo(preset: str, run: Path, case, executor: Executor = SERIAL) -> list[dict]:
     """Train every model of the case study's preset not yet in RUN/models; returns their entries."""
     entries = train_models(plan_zoo(preset, case), preset, run, case, executor=executor)
+    release_training_set()
+    return entries
+
+
+def failing_mutants(run: Path) -> list[str]:
+    """The mutant models whose evaluation drive left the road, from the run's recorded annotations."""
+    drivers = [e["driver"] for root in sorted((Path(run) / "datasets").glob("*/meta/info.json"))
+               for e in read_episodes(root.parent.parent) if e.get("group") == "internal" and e.get("oob_frame") is not None]
+    return list(dict.fromkeys(drivers))
+
+
+def plan_companions(preset: str, run: Path, case) -> list[ModelSpec]:
+    """The seeds up to the mutants recipe's `companion_seeds`, and the MC-dropout counterpart, of
+    every mutant configuration whose evaluation drive left the road: the models a zoo with that
+    many seeds per configuration would hold for it (same names, so the same seeds and weights)."""
+    recipe = load_recipe("mutants", preset, case)
+    if recipe.companion_seeds <= 0:
+        return []
+    seeds = replace(recipe, models_per_config=max(recipe.companion_seeds, recipe.models_per_config))
+    mcdropout = load_recipe("mcdropout", preset, case)
+    index = ModelIndex(Path(run) / "models")
+    configs = {index.entry(name)["belongs_to"]: index.entry(name) for name in failing_mutants(run)}
+    return [spec for entry in configs.values()
+            for spec in mutant_specs(Mutation(entry["operator"], entry["parameter"]), entry["mutant_set"], seeds, case,
+                                     mcdropout=mcdropout)]
+
+
+def train_companions(preset: str, run: Path, case, executor: Executor = SERIAL) -> list[dict]:
+    """Train the companions of the failing mutant configurations (plan_companions) not yet in RUN/models."""
+    entries = train_models(plan_companions(preset, run, case), preset, run, case, desc="mutant companions", executor=executor)
     release_training_set()
     return entries

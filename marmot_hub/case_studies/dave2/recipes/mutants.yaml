@@ -5,8 +5,11 @@
 # change_loss_function. The paper drives each for one lap as an internal anomaly and files the drive by
 # what happened, so all 18 are listed as aimed at the misbehaving set. Each gets ThirdEye's recipe.
 # The paper preset trains 10 seeds and an MC-dropout twin of each, as MarMot's reference did for the
-# Ensemble and MC Dropout monitors of a mutant's drive (ase2022_verdicts_dataset_multi.py); smoke and
-# quick train one seed and no twin, so those two monitors are not scored on the mutants' drives there.
+# Ensemble and MC Dropout monitors of a mutant's drive (ase2022_verdicts_dataset_multi.py). Smoke and
+# quick train one seed and no twin; quick then trains, after the evaluation drives, 3 seeds (as its
+# original's ensemble has 3 members) and the twin of each configuration whose drive left the road
+# (`companion_seeds`), so those two monitors watch every drive with a case; smoke, whose 19 mutant
+# drives all leave the road, leaves them unscored there (time).
 # Beside them, the mutant search (`marmot mutate`, DeepCrime's bisection for the weakest killed
 # configuration, frontier/mutants.py) over the DeepCrime operators of inadequate training data and
 # training that fit Dave-2's input: TRD (drop training data), HNE (fewer epochs), and at paper scale
@@ -69,6 +72,7 @@ quick:
     - {operator: HNE, parameter: auto}
     - {operator: TRD, parameter: auto}
   mcdropout: false
+  companion_seeds: 3
   augment_fraction: 0.6
   fit: {epochs: 5, patience: 2, lr: 0.0001, batch_size: 128}
 paper:
