@@ -173,6 +173,20 @@ def test_dave2_layers_and_parameters_are_thirdeyes():
     assert sum(p.numel() for p in model.parameters()) == _keras_parameters(KERAS_DAVE2) == 386_619
 
 
+def test_dave2_starts_as_keras_initialises_its_layers():
+    """Keras' defaults, as ThirdEye built its models: Glorot-uniform kernels, zero biases (torch's
+    own default starts the dense layers at less than half that spread, with random biases)."""
+    torch.manual_seed(0)
+    for config in (Dave2Config(), CASE.driving_config(mc_dropout=True)):
+        for layer in (m for m in build_model(config).layers if isinstance(m, (torch.nn.Conv2d, torch.nn.Linear))):
+            w = layer.weight.detach()
+            receptive = w[0, 0].numel()  # kernel height x width; 1 for a dense layer
+            bound = np.sqrt(6 / ((w.shape[0] + w.shape[1]) * receptive))  # sqrt(6 / (fan_in + fan_out))
+            assert float(w.abs().max()) <= bound and not layer.bias.any()
+            if w.numel() >= 1000:
+                assert abs(float(w.std()) / (bound / np.sqrt(3)) - 1) < 0.05
+
+
 def test_dave2_preprocessing_crops_resizes_and_converts_to_yuv():
     frames = np.random.default_rng(0).integers(0, 256, (2, 160, 320, 3), dtype=np.uint8)
     x = Dave2Net(Dave2Config()).preprocess(frames)

@@ -84,6 +84,10 @@ class Dave2Net(MarmotModel):
             width = out
         layers.append(nn.Linear(width, 1))
         self.layers = nn.Sequential(*layers)
+        for layer in self.layers:  # Keras' defaults, which ThirdEye's models had: Glorot-uniform kernels, zero biases
+            if isinstance(layer, (nn.Conv2d, nn.Linear)):
+                nn.init.xavier_uniform_(layer.weight)
+                nn.init.zeros_(layer.bias)
         self.to(memory_format=torch.channels_last)
 
     def preprocess(self, frames: np.ndarray) -> torch.Tensor:
