@@ -168,14 +168,17 @@ def test_companions_of_the_failing_mutants_are_the_models_a_larger_zoo_holds(dav
     assert zoo.plan_companions("smoke", run, DAVE2) == []  # smoke asks for none
 
     load_recipe = zoo.load_recipe
-    recipe = lambda family, preset, case, **changes: (  # noqa: E731
-        replace(load_recipe(family, preset, case), **changes) if family == "mutants" else load_recipe(family, preset, case))
-    monkeypatch.setattr(zoo, "load_recipe", lambda f, p, c: recipe(f, p, c, companion_seeds=2))
+
+    def mutants_recipe(**changes):  # the preset's recipes, the mutants' with these changes
+        monkeypatch.setattr(zoo, "load_recipe", lambda family, preset, case: replace(load_recipe(family, preset, case), **changes)
+                            if family == "mutants" else load_recipe(family, preset, case))
+
+    mutants_recipe(companion_seeds=2)
     companions = zoo.plan_companions("smoke", run, DAVE2)
     groups = list(dict.fromkeys(s.belongs_to for s in companions))
     assert groups == list(dict.fromkeys(n.rsplit("-", 1)[0] for n in failing))
     assert [s.name for s in companions] == [f"{g}-{k}" for g in groups for k in ("1", "2", "mcdropout")]
-    monkeypatch.setattr(zoo, "load_recipe", lambda f, p, c: recipe(f, p, c, models_per_config=2, mcdropout=True))
+    mutants_recipe(models_per_config=2, mcdropout=True)
     larger = {s.name: s for s in zoo.plan_zoo("smoke", DAVE2)}
     for spec in companions:
         if spec.name in larger:  # the ThirdEye mutants (a searched one's parameter comes from the search)
@@ -190,7 +193,7 @@ def test_companions_of_the_failing_mutants_are_the_models_a_larger_zoo_holds(dav
     for entry in entries:
         shutil.copytree(run / "models" / entry["name"], copy / "models" / entry["name"], copy_function=os.link)
     (copy / "models" / "index.json").write_text(json.dumps(entries))
-    monkeypatch.setattr(zoo, "load_recipe", lambda f, p, c: recipe(f, p, c, companion_seeds=2))
+    mutants_recipe(companion_seeds=2)
     monkeypatch.setattr(zoo, "failing_mutants", lambda _: [driver])  # the copy holds one of the failing mutants
     trained = zoo.train_companions("smoke", copy, DAVE2)
     assert [e["name"] for e in trained] == [s.name for s in companions if s.belongs_to == driver.rsplit("-", 1)[0]]

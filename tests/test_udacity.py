@@ -125,8 +125,8 @@ def test_two_laps_through_marmot_serve(dave2_smoke, tmp_path):
     offline = score_run(scored, monitors)
     both = offline.merge(online, on=["monitor", "dataset", "episode_index", "frame_index"], suffixes=("", "_online"))
     assert len(both) == len(offline) == len(monitors) * episode.num_frames
-    # a frame alone and a batch of 64 take different oneDNN kernels: fp32 steering near 1 rounds a few
-    # ulps apart (up to 3.6e-7 seen), which an MR score, a difference of two outputs, keeps whole
+    # a frame alone and a batch take different oneDNN kernels, whose fp32 sums round differently
+    # (up to 3.6e-7 apart seen); an MR score, a difference of two outputs, keeps that whole
     np.testing.assert_allclose(both["score_online"], both["score"], rtol=1e-5, atol=1e-6)
     np.testing.assert_allclose(both["score_filtered_online"], both["score_filtered"], rtol=1e-5, atol=1e-6)
     thresholds = json.loads((run / "metrics.json").read_text())["thresholds"]
