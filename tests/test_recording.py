@@ -16,6 +16,7 @@ from marmot_hub.datasets import (
     completed_episodes,
     load_dataset,
     read_episodes,
+    read_frames,
 )
 
 STATE = ["x", "y", "heading"]
@@ -169,6 +170,33 @@ def test_identical_input_gives_identical_files(tmp_path):
     assert any(p.parts[0] == "data" for p in files) and any(p.as_posix() == ANNOTATIONS for p in files)
     for p in files:
         assert (tmp_path / "a" / p).read_bytes() == (tmp_path / "b" / p).read_bytes(), p
+
+
+def test_frames_are_fast_pngs_embedded_in_batches_and_lerobot_is_left_as_found(tmp_path):
+    """Frames are written at PNG_LEVEL (the zlib stream's FLEVEL bits say 'fastest') and embedded
+    in batches, across more rows than one batch of `datasets.map` (1,000); lerobot's own writer
+    functions are back in place afterwards."""
+    import lerobot.datasets.dataset_writer as writer
+    import lerobot.datasets.image_writer as image_writer
+    import pyarrow.parquet as pq
+
+    from marmot_hub.datasets.recording import PNG_LEVEL
+
+    before = image_writer.write_image, writer.embed_images
+    frames = make_frames(4, n=1003)
+    frames["image"] = np.repeat(frames["image"][:1] // 4, len(frames["action"]), axis=0)  # small PNGs, fast test
+    frames["image"][:, 0, 0] = np.arange(len(frames["action"]))[:, None] % 256  # every frame its own
+    with EpisodeWriter(tmp_path / "ds", "marmot/test", LEOROVER, STATE) as w:
+        w.add_episode(frames, EpisodeAnnotation("leorover", "nominal", "circuit-1", 1003, "leorover-dnn", 4), "drive")
+    assert (image_writer.write_image, writer.embed_images) == before
+    cells = pq.read_table(next((tmp_path / "ds").glob("data/**/*.parquet"))).column("observation.images.front").to_pylist()
+    assert len(cells) == 1003 and PNG_LEVEL == 1
+    for cell in (cells[0], cells[-1]):
+        data = cell["bytes"]
+        assert data[:8] == b"\x89PNG\r\n\x1a\n"
+        idat = data.index(b"IDAT") + 4
+        assert data[idat] == 0x78 and data[idat + 1] >> 6 == 0, "zlib header: FLEVEL 0 (fastest)"
+    np.testing.assert_array_equal(read_frames(tmp_path / "ds")["image"], frames["image"])
 
 
 @pytest.mark.parametrize("field, bad", [

@@ -296,28 +296,53 @@ def _latest_episode(root: Path):
     return episodes.select_columns([key for key in episodes.features if not key.startswith("stats/")])
 
 
+PNG_LEVEL = 1  # zlib level of the frames' PNGs: lerobot's 6 took 6.2 ms a Dave-2 frame, 1 takes 2.2 (19 % larger)
+
+
+def _write_png_fast(write_image):
+    """lerobot's write_image at PNG_LEVEL: it hard-codes level 6 for image features (1 for
+    video frames), and encoding was most of an episode's write time. Still lossless."""
+    return lambda image, fpath, compress_level=PNG_LEVEL: write_image(image, fpath, compress_level=PNG_LEVEL)
+
+
+def _embed_images_batched(dataset):
+    """lerobot's embed_images (the PNG files' bytes into the table) a batch of rows at a time:
+    its row-at-a-time map spent 2 ms a frame converting schemas; the table written is the same."""
+    from datasets.table import embed_table_storage
+
+    format = dataset.format
+    return dataset.with_format("arrow").map(embed_table_storage, batched=True).with_format(**format)
+
+
 @contextlib.contextmanager
 def _lerobot_tamed(digest: str):
-    """Works around three habits of `datasets` and lerobot when a recording resumes. Each data
+    """Works around five habits of `datasets` and lerobot when a recording resumes. Each data
     parquet is stamped with a fingerprint hashed from the in-memory table, which holds the absolute
     paths of lerobot's temporary PNGs: the episode's content hash instead makes identical episodes
     byte-identical wherever the folder lives. Each resume converts all of meta/episodes into a
     fresh Arrow cache: only the last episode is read (`_latest_episode`), and what `datasets` still
-    caches goes to a scratch folder instead of ~/.cache."""
+    caches goes to a scratch folder instead of ~/.cache. Frames are encoded at PNG_LEVEL and
+    embedded in batches (`_write_png_fast`, `_embed_images_batched`): the two took 80 % of a write."""
     import datasets.arrow_dataset
     import datasets.config
     import lerobot.datasets.dataset_metadata as metadata
+    import lerobot.datasets.dataset_writer as writer
+    import lerobot.datasets.image_writer as image_writer
 
-    saved = datasets.arrow_dataset.generate_fingerprint, datasets.config.HF_DATASETS_CACHE, metadata.load_episodes
+    saved = (datasets.arrow_dataset.generate_fingerprint, datasets.config.HF_DATASETS_CACHE, metadata.load_episodes,
+             image_writer.write_image, writer.embed_images)
     bars = not datasets.utils.are_progress_bars_disabled()  # add_episode hides the per-episode "Map" bar
     with tempfile.TemporaryDirectory(prefix="marmot-hf-cache-") as scratch:
         datasets.arrow_dataset.generate_fingerprint = lambda dataset: digest
         datasets.config.HF_DATASETS_CACHE = Path(scratch)
         metadata.load_episodes = _latest_episode
+        image_writer.write_image = _write_png_fast(saved[3])  # the writer threads look it up at each frame
+        writer.embed_images = _embed_images_batched
         try:
             yield
         finally:
-            datasets.arrow_dataset.generate_fingerprint, datasets.config.HF_DATASETS_CACHE, metadata.load_episodes = saved
+            (datasets.arrow_dataset.generate_fingerprint, datasets.config.HF_DATASETS_CACHE, metadata.load_episodes,
+             image_writer.write_image, writer.embed_images) = saved
             if bars:
                 datasets.utils.enable_progress_bars()
 
