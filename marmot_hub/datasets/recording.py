@@ -316,7 +316,7 @@ def _embed_images_batched(dataset):
 
 @contextlib.contextmanager
 def _lerobot_tamed(digest: str):
-    """Works around five habits of `datasets` and lerobot when a recording resumes. Each data
+    """Works around five habits of `datasets` and lerobot in writing an episode. Each data
     parquet is stamped with a fingerprint hashed from the in-memory table, which holds the absolute
     paths of lerobot's temporary PNGs: the episode's content hash instead makes identical episodes
     byte-identical wherever the folder lives. Each resume converts all of meta/episodes into a
@@ -329,14 +329,15 @@ def _lerobot_tamed(digest: str):
     import lerobot.datasets.dataset_writer as writer
     import lerobot.datasets.image_writer as image_writer
 
+    write_image = image_writer.write_image
     saved = (datasets.arrow_dataset.generate_fingerprint, datasets.config.HF_DATASETS_CACHE, metadata.load_episodes,
-             image_writer.write_image, writer.embed_images)
+             write_image, writer.embed_images)
     bars = not datasets.utils.are_progress_bars_disabled()  # add_episode hides the per-episode "Map" bar
     with tempfile.TemporaryDirectory(prefix="marmot-hf-cache-") as scratch:
         datasets.arrow_dataset.generate_fingerprint = lambda dataset: digest
         datasets.config.HF_DATASETS_CACHE = Path(scratch)
         metadata.load_episodes = _latest_episode
-        image_writer.write_image = _write_png_fast(saved[3])  # the writer threads look it up at each frame
+        image_writer.write_image = _write_png_fast(write_image)  # the writer threads look it up at each frame
         writer.embed_images = _embed_images_batched
         try:
             yield
