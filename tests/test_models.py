@@ -8,11 +8,11 @@ import torch
 
 from marmot_hub.case_studies import get_case_study
 from marmot_hub.errors import MarmotError
-from marmot_hub.models import ARCHITECTURES, Dave2Net, LeoRoverConfig, LeoRoverNet, SelfOracleAutoencoder, load_model
+from marmot_hub.models import ARCHITECTURES, Dave2Config, Dave2Net, LeoRoverConfig, LeoRoverNet, SelfOracleAutoencoder, load_model
 from marmot_hub.models.dropout import IntegerMaskDropout
 from marmot_hub.training.augment import selforacle_augment
 from marmot_hub.training.mutations import Mutation, apply_mutation
-from marmot_hub.training.trainer import FitConfig, fit
+from marmot_hub.training.trainer import FitConfig, backward, fit
 
 LEOROVER = get_case_study("leorover")
 FRAMES = np.random.default_rng(0).integers(0, 256, (6, *LEOROVER.image_shape), dtype=np.uint8)
@@ -151,6 +151,23 @@ def test_fit_learns_and_is_deterministic():
     assert first[0].val_loss < 0.5 * 0.7 * 0.0625  # well below predicting the mean angular command
     assert first[0].val_loss == second[0].val_loss
     assert all(torch.equal(first[1][k], second[1][k]) for k in first[1])
+
+
+def test_a_batch_in_slices_has_the_whole_batchs_gradient():
+    # Dave-2 trains its batches of 128 in slices of 64; with RAW's regulariser in the loss, each slice's
+    # term must count by its share too. 130 frames: slices of 65, as np.array_split cuts them.
+    torch.manual_seed(0)
+    model = Dave2Net(Dave2Config(dropout=0.0, layer_regularisation={"3": "l1_l2"}))
+    x = torch.randint(0, 256, (130, 3, 80, 160), dtype=torch.uint8)
+    y = torch.rand(130, 1) - 0.5
+    grads = []
+    for slice_size in (130, model.batch_slice, 13):
+        model.zero_grad()
+        backward(model, Dave2Net.training_loss, x, y, slice_size, autocast=False)
+        grads.append([p.grad.clone() for p in model.parameters()])
+    assert model.batch_slice == 64
+    for sliced in grads[1:]:
+        assert all((a - b).abs().max() < 1e-4 * a.abs().max() for a, b in zip(grads[0], sliced))  # float rounding: 1e-5 seen
 
 
 @pytest.mark.parametrize("layout", ["channels_last", "transposed"])

@@ -63,6 +63,9 @@ class MarmotModel(torch.nn.Module, PyTorchModelHubMixin, library_name="marmot_hu
     drives: bool = False
     action_names: tuple[str, ...] = ()
     steering: str | None = None
+    # Frames per forward/backward pass in training and validation (None: the whole batch). The loss
+    # must be a mean over independent frames, so a model with batch norm keeps None.
+    batch_slice: int | None = None
 
     def __init_subclass__(cls, **kwargs):
         super().__init_subclass__(**kwargs)

@@ -43,7 +43,9 @@ def fit(model: torch.nn.Module, loss_fn: Callable, inputs: torch.Tensor, targets
         seed: int, desc: str, augment: Callable | None = None) -> FitResult:
     """Train in place and keep the weights of the best validation epoch.
 
-    loss_fn(model, x, y) -> scalar; augment(x, y, rng) -> (x, y) is applied to training batches only.
+    loss_fn(model, x, y) -> scalar, a mean over the batch; augment(x, y, rng) -> (x, y) is applied
+    to training batches only. A model with a `batch_slice` is run that many frames at a time and
+    the slices' losses, weighted by their share of the batch, give the batch's gradient.
     """
     rng = np.random.default_rng(seed)
     torch.manual_seed(seed)
@@ -55,6 +57,8 @@ def fit(model: torch.nn.Module, loss_fn: Callable, inputs: torch.Tensor, targets
     optimizer = torch.optim.Adam(model.parameters(), lr=cfg.lr)
     plateau = torch.optim.lr_scheduler.ReduceLROnPlateau(optimizer, factor=cfg.plateau_factor, patience=cfg.plateau_patience)
     autocast = cfg.bf16 and bf16_supported()
+    slice_size = getattr(model, "batch_slice", None)
+    slice_size, validation_batch = slice_size or cfg.batch_size, slice_size or cfg.batch_size * 4
     best, best_state, stale, seen, start = float("inf"), None, 0, 0, time.perf_counter()
     bar = tqdm(range(cfg.epochs), desc=desc, unit="epoch", leave=False)
     epoch = 0
@@ -65,12 +69,10 @@ def fit(model: torch.nn.Module, loss_fn: Callable, inputs: torch.Tensor, targets
             if augment is not None:
                 x, y = augment(x, y, rng)
             optimizer.zero_grad(set_to_none=True)
-            with torch.autocast("cpu", dtype=torch.bfloat16, enabled=autocast):
-                loss = loss_fn(model, x, y)
-            loss.backward()
+            backward(model, loss_fn, x, y, slice_size, autocast)
             optimizer.step()
             seen += len(batch)
-        val = evaluate(model, loss_fn, inputs, targets, val_idx, cfg.batch_size * 4, autocast)
+        val = evaluate(model, loss_fn, inputs, targets, val_idx, validation_batch, autocast)
         plateau.step(val)
         bar.set_postfix(val_loss=f"{val:.5f}")
         if val < best - 1e-7:
@@ -84,6 +86,16 @@ def fit(model: torch.nn.Module, loss_fn: Callable, inputs: torch.Tensor, targets
     model.eval()
     seconds = time.perf_counter() - start
     return FitResult(float(best), epoch + 1, seen / seconds, seconds)
+
+
+def backward(model, loss_fn, x, y, slice_size: int, autocast: bool) -> None:
+    """Accumulate the gradient of the batch's mean loss, computed `slice_size` frames at a time:
+    each slice's mean loss weighted by its share of the batch."""
+    for part in np.array_split(np.arange(len(x)), max(1, len(x) // slice_size)):
+        part = slice(part[0], part[-1] + 1)
+        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=autocast):
+            loss = loss_fn(model, x[part], None if y is None else y[part]) * ((part.stop - part.start) / len(x))
+        loss.backward()
 
 
 @torch.no_grad()

@@ -50,6 +50,7 @@ class Dave2Net(MarmotModel):
     drives = True
     action_names = ("steering",)  # Udacity's steering angle in [-1, 1], right positive
     steering = "steering"
+    batch_slice = 64  # ThirdEye's batch of 128 in two halves: the same gradient, its activations nearer the cache
 
     def __init__(self, config: Dave2Config):
         super().__init__()
