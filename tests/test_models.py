@@ -155,7 +155,7 @@ def test_fit_learns_and_is_deterministic():
 
 def test_a_batch_in_slices_has_the_whole_batchs_gradient():
     # Dave-2 trains its batches of 128 in slices of 64; with RAW's regulariser in the loss, each slice's
-    # term must count by its share too. 130 frames: slices of 65, as np.array_split cuts them.
+    # term must count by its share too. 130 frames: slices of 65, as tensor_split cuts them.
     torch.manual_seed(0)
     model = Dave2Net(Dave2Config(dropout=0.0, layer_regularisation={"3": "l1_l2"}))
     x = torch.randint(0, 256, (130, 3, 80, 160), dtype=torch.uint8)

@@ -57,8 +57,8 @@ def fit(model: torch.nn.Module, loss_fn: Callable, inputs: torch.Tensor, targets
     optimizer = torch.optim.Adam(model.parameters(), lr=cfg.lr)
     plateau = torch.optim.lr_scheduler.ReduceLROnPlateau(optimizer, factor=cfg.plateau_factor, patience=cfg.plateau_patience)
     autocast = cfg.bf16 and bf16_supported()
-    slice_size = getattr(model, "batch_slice", None)
-    slice_size, validation_batch = slice_size or cfg.batch_size, slice_size or cfg.batch_size * 4
+    batch_slice = getattr(model, "batch_slice", None)  # a plain torch module has none
+    slice_size, validation_batch = batch_slice or cfg.batch_size, batch_slice or cfg.batch_size * 4
     best, best_state, stale, seen, start = float("inf"), None, 0, 0, time.perf_counter()
     bar = tqdm(range(cfg.epochs), desc=desc, unit="epoch", leave=False)
     epoch = 0
@@ -91,10 +91,10 @@ def fit(model: torch.nn.Module, loss_fn: Callable, inputs: torch.Tensor, targets
 def backward(model, loss_fn, x, y, slice_size: int, autocast: bool) -> None:
     """Accumulate the gradient of the batch's mean loss, computed `slice_size` frames at a time:
     each slice's mean loss weighted by its share of the batch."""
-    for part in np.array_split(np.arange(len(x)), max(1, len(x) // slice_size)):
-        part = slice(part[0], part[-1] + 1)
+    parts = max(1, len(x) // slice_size)
+    for xs, ys in zip(x.tensor_split(parts), [None] * parts if y is None else y.tensor_split(parts)):
         with torch.autocast("cpu", dtype=torch.bfloat16, enabled=autocast):
-            loss = loss_fn(model, x[part], None if y is None else y[part]) * ((part.stop - part.start) / len(x))
+            loss = loss_fn(model, xs, ys) * (len(xs) / len(x))
         loss.backward()
 
 
