@@ -302,7 +302,7 @@ PNG_LEVEL = 1  # zlib level of the frames' PNGs: lerobot's 6 took 6.2 ms a Dave-
 def _write_png_fast(write_image):
     """lerobot's write_image at PNG_LEVEL: it hard-codes level 6 for image features (1 for
     video frames), and encoding was most of an episode's write time. Still lossless."""
-    return lambda image, fpath, compress_level=PNG_LEVEL: write_image(image, fpath, compress_level=PNG_LEVEL)
+    return lambda image, fpath, _lerobots_level=None: write_image(image, fpath, compress_level=PNG_LEVEL)
 
 
 def _embed_images_batched(dataset):
