@@ -311,10 +311,11 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--case-study", type=_case_study_name, metavar="NAME",
                        help="registered case study (default: the run's, else leorover; see `marmot case-studies`)")
 
-    def executor_options(p):
-        p.add_argument("--executor", choices=["serial", "ray"], default="serial",
-                       help="run the stage's independent tasks one after the other (default) or on a Ray cluster")
-        p.add_argument("--address", metavar="auto|HOST:PORT", help="ray: the cluster to join (default: start one here)")
+    def executor_options(p, default="serial"):
+        p.add_argument("--executor", choices=["serial", "ray"], default=default,
+                       help="run the independent tasks one after the other or on a Ray cluster (default: %(default)s)")
+        p.add_argument("--address", metavar="auto|HOST:PORT",
+                       help="ray: the cluster to join (default: start one of this machine's cores)")
         p.add_argument("--workers", type=int, metavar="N", help="ray: tasks at once (default: the cluster's CPUs / threads)")
         p.add_argument("--threads", type=int, metavar="N",
                        help="torch threads per task (serial: torch's default; ray: 1); equal threads give equal outputs")
@@ -434,7 +435,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--preset", required=True)
     p.add_argument("--out", required=True, type=Path)
     p.add_argument("--seed", type=int, help="default: the run's own where it resumes one, else 0")
-    executor_options(p)
+    executor_options(p, default="ray")  # both cores of a laptop: the drives keep only 1.25 busy (executor.py)
     p.set_defaults(func=cmd_benchmark)
 
     p = sub.add_parser("serve", help="drive the Udacity simulator: a Socket.IO server on its port, monitors online, laps recorded")

@@ -11,6 +11,10 @@ Torch's float reductions depend on its thread count (a batch of 64 through eithe
 differs by 1.5e-8 between 1 and 2 threads), so the torch threads of a task are part of what a run
 computes: runs with the same `threads` give the same bytes whatever the executor. Serial leaves
 torch's default (every core) unless told; Ray gives each task `threads` CPUs (default 1).
+
+`marmot benchmark` runs on Ray by default, on a cluster of this machine started for the run: a
+closed-loop drive keeps only about 1.25 cores busy, so one single-threaded worker per core finishes
+the drive stages a third sooner than one process, and trains about as fast.
 """
 
 from __future__ import annotations
@@ -21,6 +25,7 @@ from abc import ABC, abstractmethod
 from collections import deque
 from contextlib import contextmanager
 from dataclasses import dataclass
+from itertools import chain
 from typing import Callable, Iterable, Iterator
 
 from marmot_hub.errors import MarmotError, one_line
@@ -40,7 +45,7 @@ class Task:
 @dataclass
 class ExecutorConfig:
     kind: str = "serial"  # serial | ray
-    address: str | None = None  # ray: auto, HOST:PORT; None starts a local Ray on this machine
+    address: str | None = None  # ray: auto, HOST:PORT; None starts a Ray cluster of this machine's own
     workers: int | None = None  # ray: tasks running at once (default: the cluster's CPUs / threads)
     threads: int | None = None  # torch threads per task (serial: torch's default; ray: 1)
     retries: int = 3  # ray: times a task lost with its worker or node is run again
@@ -60,6 +65,10 @@ def torch_threads(threads: int | None):
         torch.set_num_threads(before)
 
 
+def _torch_threads_text(threads: int) -> str:
+    return f"{threads} torch thread{'s' if threads > 1 else ''}"
+
+
 def _failed(task: Task, exc: BaseException) -> BaseException:
     """A task's error names the task: one line for a user error, the traceback kept otherwise."""
     if isinstance(exc, MarmotError):
@@ -77,8 +86,17 @@ class Executor(ABC):
     def map(self, tasks: Iterable[Task]) -> Iterator:
         """The tasks' results in task order, each as soon as it and those before it are done."""
 
+    @abstractmethod
+    def describe(self) -> str:
+        """How the tasks ran, for a run's summary."""
+
 
 class SerialExecutor(Executor):
+    def describe(self) -> str:
+        import torch
+
+        return f"serial, {_torch_threads_text(self.threads or torch.get_num_threads())}"
+
     def map(self, tasks: Iterable[Task]) -> Iterator:
         for task in tasks:
             with torch_threads(self.threads):
@@ -97,26 +115,49 @@ def _run_task(fn: Callable, args: tuple, threads: int):
 
 class RayExecutor(Executor):
     """Tasks as `ray.remote` calls with `threads` CPUs each and `retries` for lost workers; up to two
-    per worker are in flight ahead of the consumer."""
+    per worker are in flight ahead of the consumer. The cluster is joined (or a local one started)
+    at the first task, so a command whose stages are all done starts none."""
 
     def __init__(self, config: ExecutorConfig):
         super().__init__(config)
         try:
-            import ray
+            import ray  # noqa: F401
         except ImportError:
             raise MarmotError("--executor ray: ray is not installed (pip install ray)") from None
         self.threads = config.threads or 1
+        self._workers = None
+
+    @property
+    def workers(self) -> int:
+        """Tasks running at once: --workers, else the cluster's CPUs / threads (joins the cluster)."""
+        if self._workers is None:
+            self._connect()
+        return self._workers
+
+    def describe(self) -> str:
+        if self._workers is None:
+            return "ray, not started (nothing to run)"
+        return f"ray, {self._workers} workers of {_torch_threads_text(self.threads)}"
+
+    def _connect(self) -> None:
+        import ray
+
+        config = self.config
         os.environ.setdefault("RAY_IGNORE_UNHANDLED_ERRORS", "1")  # the errors of tasks abandoned after a failure
         if not ray.is_initialized():
+            # no address: a cluster of this machine's own, never one a `ray start` left running here
+            local = config.address is None
             try:
-                ray.init(address=config.address, num_cpus=None if config.address else config.workers,
+                ray.init(address="local" if local else config.address,
+                         num_cpus=config.workers * self.threads if local and config.workers else None,
                          include_dashboard=False, log_to_driver=False, logging_level=logging.WARNING)
             except (ConnectionError, ValueError, RuntimeError) as exc:
-                raise MarmotError(f"--address {config.address}: cannot join the Ray cluster ({exc})") from None
+                where = "cannot start a local Ray cluster" if local else f"--address {config.address}: cannot join the Ray cluster"
+                raise MarmotError(f"{where} ({one_line(exc, 300)})") from None
         cpus = int(ray.cluster_resources().get("CPU", 1))
         if cpus < self.threads:
             raise MarmotError(f"--threads {self.threads}: the Ray cluster has only {cpus} CPUs")
-        self.workers = config.workers or max(1, cpus // self.threads)
+        self._workers = config.workers or max(1, cpus // self.threads)
         self._remote = ray.remote(_run_task).options(num_cpus=self.threads, max_retries=config.retries,
                                                      retry_exceptions=False)
 
@@ -125,6 +166,10 @@ class RayExecutor(Executor):
         from ray.exceptions import RayTaskError
 
         queue, pending = iter(tasks), deque()
+        first = next(queue, None)
+        if first is None:  # nothing to run: no cluster to start
+            return
+        queue = chain([first], queue)
         try:
             while True:
                 while len(pending) < 2 * self.workers and (task := next(queue, None)) is not None:

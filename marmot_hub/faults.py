@@ -113,7 +113,8 @@ def crash_test(preset: str, out: Path, reference: Path | None = None, seed: int 
     """kill_and_resume on `marmot benchmark --preset PRESET --out OUT`, then one run to the end, and
     its outputs compared with `reference` (an uninterrupted run of the same command, made first
     where none is given): the kills and the outputs that differ."""
-    out, args = Path(out), ["--case-study", case_study, "--preset", preset, "--seed", "0"]
+    # serial: a failpoint kills the process it fires in, which must be the benchmark's, not a Ray worker
+    out, args = Path(out), ["--case-study", case_study, "--preset", preset, "--seed", "0", "--executor", "serial"]
     if reference is None:
         reference = out.with_name(out.name + "-reference")
         _benchmark([*args, "--out", str(reference)], dict(os.environ))

@@ -102,6 +102,7 @@ def _run_stages(preset_name: str, preset, out: Path, case, seed: int, executor: 
         _mark(out, stage, info)
         summary[stage] = f"{info['seconds']} s"
     print(f"marmot benchmark --case-study {case.name} --preset {preset_name} --out {out}")
+    print(f"{'executor':>12}: {executor.describe()}")
     for stage, state in summary.items():
         print(f"{stage:>12}: {state}")
     for line in json.loads((out / STAGES_DIR / "evaluate.json").read_text())["headline"]:

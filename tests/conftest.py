@@ -27,7 +27,9 @@ from marmot_hub.faults import kill_and_resume  # noqa: E402 - after the thread s
 from test_cli import marmot  # noqa: E402
 
 
-SMOKE = ("--preset", "smoke", "--threads", "1")  # one torch thread per task, as a Ray run has
+# one process (the failpoints kill the benchmark's own; no Ray workers for ray_smoke's killer to take)
+# with one torch thread per task, as a Ray run has: a Ray run's bytes
+SMOKE = ("--preset", "smoke", "--executor", "serial", "--threads", "1")
 RUNS = {}  # fixture name -> make(folder, cluster): that run in a new folder; in the order their tests go
 
 

@@ -2,12 +2,17 @@
 two-node cluster (conftest), with one of its workers killed mid-task, gives the serial run's outputs."""
 
 import json
+import os
+import re
+import shutil
 
+import pandas as pd
 import pytest
 
 from marmot_hub.errors import MarmotError
 from marmot_hub.executor import ExecutorConfig, SerialExecutor, Task, make_executor
 from marmot_hub.faults import run_outputs
+from test_cli import marmot
 
 
 def refuse(x):
@@ -79,3 +84,21 @@ def test_a_ray_worker_killed_mid_drive_is_retried(ray_smoke):
     run, kills = ray_smoke
     assert len(kills) == 1  # and the outputs are the serial run's (the test above)
     assert json.loads((run / ".stages" / "evalrecord.json").read_text())["datasets"]
+
+
+@pytest.mark.slow
+def test_benchmark_starts_its_own_ray_cluster_by_default_and_gives_the_serial_scores(smoke, ray_smoke, tmp_path):
+    """`marmot benchmark` without --executor: a Ray cluster of this machine, one worker per core of one
+    torch thread. Its score stage, redone on a copy of the serial smoke run (run with `--threads
+    1`; after ray_smoke, whose killer takes any task's worker), gives that run's scores."""
+    run = tmp_path / "run"
+    shutil.copytree(smoke[0], run, copy_function=os.link)  # score and evaluate replace their files, never edit them
+    for stage in ("score", "evaluate"):
+        (run / ".stages" / f"{stage}.json").unlink()
+    code, out, err = marmot("benchmark", "--preset", "smoke", "--out", str(run))
+    assert code == 0, err[-3000:]
+    assert re.search(r"executor: ray, \d+ workers of 1 torch thread\n", out) and "train: cached" in out
+    assert "score: cached" not in out
+    pd.testing.assert_frame_equal(pd.read_parquet(run / "scores.parquet"), pd.read_parquet(smoke[0] / "scores.parquet"))
+    code, out, _ = marmot("benchmark", "--preset", "smoke", "--out", str(run))
+    assert code == 0 and "executor: ray, not started (nothing to run)" in out

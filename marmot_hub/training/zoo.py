@@ -60,13 +60,22 @@ def model_seed(name: str) -> int:
 
 
 def plan_zoo(preset: str, case) -> list[ModelSpec]:
-    """Every model of the case study's preset, in training order."""
+    """Every model of the case study's preset, in training order: the autoencoders first, since
+    SelfOracle's CAE is a zoo's longest training (about 4x a Dave-2 mutant's) and a pool of workers
+    finishes soonest when its longest task starts first."""
     recipe = {family: load_recipe(family, preset, case) for family in ("driving", "ensemble", "mcdropout", "mutants", "selforacle")}
     driving, ensemble, mcdropout = recipe["driving"], recipe["ensemble"], recipe["mcdropout"]
     mutants, selforacle = recipe["mutants"], recipe["selforacle"]
     original, config = case.driving_model, case.driving_config()
     mc_config = case.driving_config(**mcdropout.config_changes())
-    specs = [ModelSpec(original, "driving", "driving", config, driving.fit, model_seed(original), augment=driving.augment_fraction)]
+    specs = []
+    for kind in selforacle.kinds:
+        for s in range(1, selforacle.seeds + 1):
+            name = f"selforacle-{kind.lower()}" + (f"-{s}" if selforacle.seeds > 1 else "")
+            specs.append(ModelSpec(name, "autoencoder", "selforacle", case.autoencoder_config(kind), selforacle.fit,
+                                   model_seed(name), original, augment=selforacle.augment_fraction))
+    specs.append(ModelSpec(original, "driving", "driving", config, driving.fit, model_seed(original),
+                           augment=driving.augment_fraction))
     for i in range(1, ensemble.members + 1):
         name = f"{original}-ensemble-{i}"
         specs.append(ModelSpec(name, "ensemble_member", "ensemble", config, ensemble.fit, model_seed(name), original,
@@ -77,11 +86,6 @@ def plan_zoo(preset: str, case) -> list[ModelSpec]:
         for mutation in mutations:
             if mutation.parameter != AUTO:  # `auto` ones come from the mutant search
                 specs += mutant_specs(mutation, mutant_set, mutants, case, mcdropout=mcdropout if mutants.mcdropout else None)
-    for kind in selforacle.kinds:
-        for s in range(1, selforacle.seeds + 1):
-            name = f"selforacle-{kind.lower()}" + (f"-{s}" if selforacle.seeds > 1 else "")
-            specs.append(ModelSpec(name, "autoencoder", "selforacle", case.autoencoder_config(kind), selforacle.fit,
-                                   model_seed(name), original, augment=selforacle.augment_fraction))
     return specs
 
 
