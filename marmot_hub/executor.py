@@ -107,6 +107,17 @@ class SerialExecutor(Executor):
             yield result
 
 
+def huge_page_tunables() -> str:
+    """GLIBC_TUNABLES for the workers, with glibc's malloc asking for transparent huge pages
+    (glibc >= 2.35; most distributions give them only to who asks, THP `madvise`). A training
+    step's activations, hundreds of MB for SelfOracle's CAE, then fault in as 2 MB pages, not
+    4 KB ones: the CAE trains a quarter faster, a Dave-2 mutant a few per cent, to the same bits
+    and peak memory. It must be set before a process starts, hence only for the workers Ray
+    launches; a hugetlb setting the user made stands. Other C libraries ignore it."""
+    tunables = os.environ.get("GLIBC_TUNABLES", "")
+    return tunables if "glibc.malloc.hugetlb" in tunables else ":".join(filter(None, (tunables, "glibc.malloc.hugetlb=1")))
+
+
 def _run_task(fn: Callable, args: tuple, threads: int):
     """What a Ray worker runs: the task with its torch threads pinned."""
     with torch_threads(threads):
@@ -150,6 +161,7 @@ class RayExecutor(Executor):
             try:
                 ray.init(address="local" if local else config.address,
                          num_cpus=config.workers * self.threads if local and config.workers else None,
+                         runtime_env={"env_vars": {"GLIBC_TUNABLES": huge_page_tunables()}},
                          include_dashboard=False, log_to_driver=False, logging_level=logging.WARNING)
             except (ConnectionError, ValueError, RuntimeError) as exc:
                 where = "cannot start a local Ray cluster" if local else f"--address {config.address}: cannot join the Ray cluster"

@@ -10,7 +10,7 @@ import pandas as pd
 import pytest
 
 from marmot_hub.errors import MarmotError
-from marmot_hub.executor import ExecutorConfig, SerialExecutor, Task, make_executor
+from marmot_hub.executor import ExecutorConfig, SerialExecutor, Task, huge_page_tunables, make_executor
 from marmot_hub.faults import run_outputs
 from test_cli import marmot
 
@@ -57,6 +57,15 @@ def test_bad_executor_settings_are_refused():
         make_executor(ExecutorConfig("ray", workers=0))
 
 
+def test_workers_ask_for_huge_pages_unless_the_user_chose(monkeypatch):
+    monkeypatch.delenv("GLIBC_TUNABLES", raising=False)
+    assert huge_page_tunables() == "glibc.malloc.hugetlb=1"
+    monkeypatch.setenv("GLIBC_TUNABLES", "glibc.malloc.arena_max=2")
+    assert huge_page_tunables() == "glibc.malloc.arena_max=2:glibc.malloc.hugetlb=1"
+    monkeypatch.setenv("GLIBC_TUNABLES", "glibc.malloc.hugetlb=0")
+    assert huge_page_tunables() == "glibc.malloc.hugetlb=0"
+
+
 @pytest.mark.slow
 def test_ray_tasks_come_back_in_order_and_fail_by_name(cluster, ray_smoke):
     """On the cluster the smoke run used (after it: its killer must not take these tasks' workers)."""
@@ -65,6 +74,7 @@ def test_ray_tasks_come_back_in_order_and_fail_by_name(cluster, ray_smoke):
     executor = make_executor(ExecutorConfig("ray", address=cluster.address))
     assert executor.workers == 2
     assert list(executor.map([Task(str(i), pow, (i, 2)) for i in range(9)])) == [i * i for i in range(9)]
+    assert list(executor.map([Task("env", os.getenv, ("GLIBC_TUNABLES",))])) == [huge_page_tunables()]
     names = ["leorover", "dave2", "nosuch", "leorover"]  # workers import the package, not this test module
     with pytest.raises(MarmotError, match=r"^task case/2: unknown case study 'nosuch'"):
         list(executor.map([Task(f"case/{i}", get_case_study, (name,)) for i, name in enumerate(names)]))
