@@ -111,8 +111,8 @@ def huge_page_tunables() -> str:
     """GLIBC_TUNABLES for the workers, with glibc's malloc asking for transparent huge pages
     (glibc >= 2.35; most distributions give them only to who asks, THP `madvise`). A training
     step's activations, hundreds of MB for SelfOracle's CAE, then fault in as 2 MB pages, not
-    4 KB ones: the CAE trains a quarter faster, a Dave-2 mutant a few per cent, to the same bits
-    and peak memory. It must be set before a process starts, hence only for the workers Ray
+    4 KB ones: the CAE and VAE train a quarter to a third faster, the driving models little, to
+    the same bits and peak memory. It must be set before a process starts, hence only for the workers Ray
     launches; a hugetlb setting the user made stands. Other C libraries ignore it."""
     tunables = os.environ.get("GLIBC_TUNABLES", "")
     return tunables if "glibc.malloc.hugetlb" in tunables else ":".join(filter(None, (tunables, "glibc.malloc.hugetlb=1")))
