@@ -5,11 +5,13 @@ import pickle
 import numpy as np
 import pytest
 import torch
+from torch import nn
 
 from marmot_hub.case_studies import get_case_study
 from marmot_hub.errors import MarmotError
 from marmot_hub.models import ARCHITECTURES, Dave2Config, Dave2Net, LeoRoverConfig, LeoRoverNet, SelfOracleAutoencoder, load_model
 from marmot_hub.models.dropout import IntegerMaskDropout
+from marmot_hub.models.selforacle.modeling_selforacle import upsampled_conv
 from marmot_hub.training.augment import selforacle_augment
 from marmot_hub.training.mutations import Mutation, apply_mutation
 from marmot_hub.training.trainer import FitConfig, backward, fit
@@ -205,3 +207,22 @@ def test_autoencoder_input_follows_the_case_study():
     assert tuple(SelfOracleAutoencoder(config).preprocess(FRAMES).shape) == (6, 3, 80, 160)
     with pytest.raises(ValueError, match="unknown autoencoder 'XAE'"):
         SelfOracleAutoencoder(LEOROVER.autoencoder_config("XAE"))
+
+
+def test_the_cae_reconstructs_through_its_last_upsampling_and_convolution_run_as_one():
+    """upsampled_conv gives the plain layers' output and gradient (odd map sizes: the borders too),
+    and the CAE's decoder keeps the plain nn.Sequential's weights and their names."""
+    torch.manual_seed(0)
+    conv, x = nn.Conv2d(5, 3, 3, padding=1), torch.randn(2, 5, 7, 9, requires_grad=True)
+    plain = conv(nn.functional.interpolate(x, scale_factor=2))
+    fused = upsampled_conv(x, conv)
+    assert torch.allclose(fused, plain, atol=1e-5)
+    grads = [torch.autograd.grad(out.square().sum(), (x, conv.weight, conv.bias)) for out in (plain, fused)]
+    assert all(torch.allclose(g_fused, g_plain, rtol=1e-4, atol=1e-4) for g_plain, g_fused in zip(*grads))
+    model = MODELS[4]
+    assert model.config.kind == "CAE"
+    as_plain = nn.Sequential(*model.decoder)
+    assert list(model.decoder.state_dict()) == list(as_plain.state_dict())
+    with torch.no_grad():
+        code = model.encoder(torch.rand(2, 3, *model.config.input_shape).contiguous(memory_format=torch.channels_last))
+        assert torch.allclose(model.decoder.eval()(code), as_plain.eval()(code), atol=1e-5)

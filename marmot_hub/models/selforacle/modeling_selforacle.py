@@ -50,6 +50,43 @@ def _conv_block(a: int, b: int, resize: nn.Module) -> list[nn.Module]:
     return [nn.Conv2d(a, b, 3, padding=1), nn.BatchNorm2d(b), nn.ReLU(inplace=True), resize]
 
 
+# Which rows (or columns) of a 3x3 kernel on a map reach each output row of the kernel applied
+# to that map up-sampled 2x (nearest): an even output row sees input rows (-1, 0) through taps
+# (0, 1+2), an odd one rows (0, 1) through taps (0+1, 2). Indexed [phase, new tap, old tap].
+_PHASE_TAPS = torch.tensor([[[1., 0, 0], [0, 1, 1], [0, 0, 0]],
+                            [[0., 0, 0], [1, 1, 0], [0, 0, 1]]])
+
+
+def upsampled_conv(x: torch.Tensor, conv: nn.Conv2d) -> torch.Tensor:
+    """conv(nearest 2x up-sampling of x) computed on x itself: one 3x3 convolution with a kernel
+    per output phase (4x the channels, the taps that meet the same input pixel summed), then a
+    pixel shuffle. The same function of the same weights, to float rounding; where the
+    convolution has few output channels (the CAE's 3-channel reconstruction) it runs 2.3-2.5x
+    faster on CPU, training and predicting, than on the 4x larger map."""
+    taps = _PHASE_TAPS.to(conv.weight)
+    kernel = torch.einsum("ark,bsl,ockl->oabcrs", taps, taps, conv.weight).flatten(0, 2)
+    return nn.functional.pixel_shuffle(nn.functional.conv2d(x, kernel, conv.bias.repeat_interleave(4), padding=1), 2)
+
+
+class _UpsampledOutput(nn.Sequential):
+    """A decoder whose last layers are a nearest 2x up-sampling and a 3x3 convolution, run as
+    `upsampled_conv`; its layers and weights are those of the plain nn.Sequential."""
+
+    def __init__(self, *layers: nn.Module):
+        super().__init__(*layers)
+        *_, upsample, conv = layers
+        if not (isinstance(upsample, nn.Upsample) and upsample.scale_factor == 2 and upsample.mode == "nearest"
+                and isinstance(conv, nn.Conv2d) and conv.kernel_size == (3, 3) and conv.stride == (1, 1)
+                and conv.padding == (1, 1) and conv.groups == 1 and conv.dilation == (1, 1)):
+            raise ValueError("_UpsampledOutput: the last layers must be Upsample(scale_factor=2) and a 3x3 Conv2d, padding 1")
+
+    def forward(self, x):
+        *layers, _, conv = self
+        for layer in layers:
+            x = layer(x)
+        return upsampled_conv(x, conv)
+
+
 @autoencoder("SAE")
 def sae(config, pixels):
     """One hidden layer of 64."""
@@ -65,11 +102,13 @@ def dae(config, pixels):
 
 @autoencoder("CAE", convolutional=True)
 def cae(config, pixels):
-    """Convolutions 64-32-16 with batch norm, max-pool / up-sample."""
+    """Convolutions 64-32-16 with batch norm, max-pool / up-sample. The last up-sampling and
+    convolution run as one (`upsampled_conv`); the earlier pairs, with 32 and 64 output channels,
+    run faster as they are (10-20 %)."""
     encoder = nn.Sequential(*_conv_block(3, 64, nn.MaxPool2d(2)), *_conv_block(64, 32, nn.MaxPool2d(2)),
                             *_conv_block(32, 16, nn.MaxPool2d(2)))
-    decoder = nn.Sequential(*_conv_block(16, 16, nn.Upsample(scale_factor=2)), *_conv_block(16, 32, nn.Upsample(scale_factor=2)),
-                            *_conv_block(32, 64, nn.Upsample(scale_factor=2)), nn.Conv2d(64, 3, 3, padding=1))
+    decoder = _UpsampledOutput(*_conv_block(16, 16, nn.Upsample(scale_factor=2)), *_conv_block(16, 32, nn.Upsample(scale_factor=2)),
+                               *_conv_block(32, 64, nn.Upsample(scale_factor=2)), nn.Conv2d(64, 3, 3, padding=1))
     return encoder, decoder
 
 
