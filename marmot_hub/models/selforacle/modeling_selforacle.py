@@ -104,7 +104,7 @@ def dae(config, pixels):
 def cae(config, pixels):
     """Convolutions 64-32-16 with batch norm, max-pool / up-sample. The last up-sampling and
     convolution run as one (`upsampled_conv`); the earlier pairs, with 32 and 64 output channels,
-    run faster as they are (10-20 %)."""
+    run faster as they are (by 5-23 %)."""
     encoder = nn.Sequential(*_conv_block(3, 64, nn.MaxPool2d(2)), *_conv_block(64, 32, nn.MaxPool2d(2)),
                             *_conv_block(32, 16, nn.MaxPool2d(2)))
     decoder = _UpsampledOutput(*_conv_block(16, 16, nn.Upsample(scale_factor=2)), *_conv_block(16, 32, nn.Upsample(scale_factor=2)),
