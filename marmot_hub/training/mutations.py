@@ -138,7 +138,7 @@ def change_labels(rate, inputs, labels, fit, rng, steering):
     return inputs, noisy_labels, fit
 
 
-ACTIVATION_LAYER, REGULARISED_LAYER = "4", "3"  # DeepCrime's Udacity properties (Keras layer index)
+ACTIVATION_LAYER, REGULARISED_LAYER, DROPOUT_LAYER = "4", "3", "6"  # DeepCrime's Udacity properties (Keras layer index)
 
 
 @network_operator("ACH", choices=("exponential", "hard_sigmoid", "relu", "selu", "sigmoid", "softmax", "softsign", "tanh"))
@@ -153,8 +153,9 @@ def add_weights_regularisation(kind, config):
 
 @network_operator("RCD", parameter="rate")
 def change_dropout_rate(rate, config):
-    """The rate of the dropout layer (Keras layer 6); 1.0, which would zero the layer, is 0.99."""
-    return replace(config, dropout=min(float(rate), 0.99))
+    """The rate of the dropout layer (Keras layer 6, after the convolutions); 1.0, which would zero the
+    layer, is 0.99. Only that layer: a mutant's MC-dropout twin keeps its own rate after every other layer."""
+    return replace(config, layer_dropout={**config.layer_dropout, DROPOUT_LAYER: min(float(rate), 0.99)})
 
 
 @network_operator("LCH", choices=("mae",))

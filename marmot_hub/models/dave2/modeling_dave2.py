@@ -18,6 +18,7 @@ FRAME_SHAPE = (160, 320, 3)  # the Udacity simulator's camera frame
 CONVOLUTIONS = ((24, 5, 2), (36, 5, 2), (48, 5, 2), (64, 3, 1), (64, 3, 1))  # channels, kernel, stride
 DENSE = (100, 50, 10)
 KERAS_HIDDEN = (1, 2, 3, 4, 5, 8, 9, 10)  # Keras layer index of each hidden conv / dense layer, in order
+KERAS_DROPOUT = "6"  # Keras layer index of the dropout after the convolutions
 REGULARISATION = 0.01  # Keras' default factor of l1, l2 and l1_l2 (what DeepCrime adds)
 
 
@@ -62,24 +63,29 @@ class Dave2Net(MarmotModel):
                 raise ValueError(f"Dave2Config: activation {name!r} is not one of {', '.join(ACTIVATIONS)}")
         if config.loss not in LOSSES or set(config.layer_regularisation.values()) - {"l1", "l2", "l1_l2"}:
             raise ValueError(f"Dave2Config: loss must be one of {', '.join(LOSSES)}, regularisation l1, l2 or l1_l2")
+        if set(config.layer_dropout) - {KERAS_DROPOUT} or not all(0 <= p < 1 for p in config.layer_dropout.values()):
+            raise ValueError(f"Dave2Config: layer_dropout maps layer {KERAS_DROPOUT} (the dropout after the convolutions) to a rate in [0, 1)")
         self.config = config
         every = config.dropout if config.mc_dropout else 0.0
+        # DeepCrime's RCD changes this one layer; the MC-dropout variant keeps its own rate everywhere else
+        after_convolutions = config.layer_dropout.get(KERAS_DROPOUT, config.dropout)
         hidden = iter(KERAS_HIDDEN)
         self.regularised = []  # (weights, kind) of the layers DeepCrime's RAW regularises
 
-        def block(layer):
+        def block(layer, dropout=every):
             index = str(next(hidden))
             if index in config.layer_regularisation:
                 self.regularised.append((layer.weight, config.layer_regularisation[index]))
             act = ACTIVATIONS[config.layer_activation.get(index, config.activation)]()
-            return [layer, act] + ([IntegerMaskDropout(every)] if every else [])
+            return [layer, act] + ([IntegerMaskDropout(dropout)] if dropout else [])
 
         layers, channels = [], 3
-        for out, kernel, stride in CONVOLUTIONS:
-            layers += block(nn.Conv2d(channels, out, kernel, stride))
+        conv_dropout = [every] * (len(CONVOLUTIONS) - 1) + [after_convolutions if every else 0.0]
+        for (out, kernel, stride), dropout in zip(CONVOLUTIONS, conv_dropout):
+            layers += block(nn.Conv2d(channels, out, kernel, stride), dropout)
             channels = out
         if not every:
-            layers.append(nn.Dropout(config.dropout))
+            layers.append(nn.Dropout(after_convolutions))
         h, w = (_output_size(n) for n in config.input_shape)
         layers.append(nn.Flatten())
         width = channels * h * w
