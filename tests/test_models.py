@@ -201,12 +201,43 @@ def test_architecture_is_named_once_by_the_config():
 
 
 def test_autoencoder_input_follows_the_case_study():
-    """The LeoRover autoencoders see the 120x160 frame without its top 40 rows, as YUV."""
+    """The LeoRover autoencoders see the whole 120x160 frame resized to 80x160, as YUV (the reference
+    resizes the driver's crop)."""
     config = LEOROVER.autoencoder_config("SAE")
-    assert (config.frame_shape, config.input_shape, config.crop_top) == ([120, 160], [80, 160], 40)
+    assert (config.frame_shape, config.input_shape, config.crop_top) == ([120, 160], [80, 160], 0)
     assert tuple(SelfOracleAutoencoder(config).preprocess(FRAMES).shape) == (6, 3, 80, 160)
     with pytest.raises(ValueError, match="unknown autoencoder 'XAE'"):
         SelfOracleAutoencoder(LEOROVER.autoencoder_config("XAE"))
+
+
+def test_layers_follow_the_reference_models():
+    """The rover's dense 100 and 50 are linear (marmot utils/sut.py); SelfOracle's DAE has a sigmoid
+    bottleneck and the CAE a batch norm on its output convolution (selforacle/.../autoencoders)."""
+    rover = MODELS[0]
+    assert [type(m) for m in rover.dense] == [nn.Linear, nn.Dropout, nn.Linear, nn.Dropout]
+    dae, cae = MODELS[3], MODELS[4]
+    assert [type(m) for m in dae.encoder][-2:] == [nn.Linear, nn.Sigmoid] and dae.encoder[-2].out_features == 64
+    assert [type(m) for m in cae.decoder][-3:] == [nn.Upsample, nn.Conv2d, nn.BatchNorm2d]
+
+
+def test_the_vae_trains_on_the_reconstruction_alone_and_scores_a_sampled_latent():
+    """No KL term (both references compile their VAE with the MSE alone), and the decoder gets a
+    sampled latent when scoring too: the noise comes from the generator given, frame after frame."""
+    vae = MODELS[5]
+    images = vae.preprocess(FRAMES)
+    torch.manual_seed(3)
+    loss = vae.training_loss(images, None)
+    torch.manual_seed(3)
+    assert torch.equal(loss, ((vae(images).float() - images.float() / 255) ** 2).mean())
+
+    def scores(seed, *parts):
+        rng = np.random.default_rng(seed)
+        return np.concatenate([vae.predict(FRAMES[part], rng) for part in parts])
+
+    whole = scores(1, slice(None))
+    assert np.allclose(whole, scores(1, slice(0, 1), slice(1, 4), slice(4, None)), rtol=1e-5)  # batch sizes round apart
+    assert not np.allclose(whole, scores(2, slice(None)), rtol=1e-3)
+    assert np.array_equal(vae.predict(FRAMES), vae.predict(FRAMES))  # the default generator is seeded
 
 
 def test_the_cae_reconstructs_through_its_last_upsampling_and_convolution_run_as_one():

@@ -37,7 +37,9 @@ PAPER_SEVERITIES = {
     "jpeg": ((3, 5), (2,)), "pixelate": ((3, 5), (2,)), "saturate": ((3, 5), (1,)), "shot_noise": ((1, 3), (0,)),
     "spatter": ((2, 3), (1,)), "speckle_noise": ((1, 3), (0,)),
 }
-AUTOENCODER_CROP = 40  # SelfOracle sees the frame without its top 40 rows (the far floor): 80x160
+# SelfOracle sees the whole frame resized to 80x160, as the reference's autoencoders see the driver's
+# crop (jonayerdi/marmot utils/images.py preprocess_selforacle)
+AUTOENCODER_INPUT = (80, 160)
 
 
 @CaseStudy.register_subclass("leorover")
@@ -70,4 +72,4 @@ class LeoRoverCaseStudy(CaseStudy):
 
     def autoencoder_config(self, kind: str) -> SelfOracleConfig:
         h, w = self.image_shape[:2]
-        return SelfOracleConfig(frame_shape=[h, w], input_shape=[h - AUTOENCODER_CROP, w], crop_top=AUTOENCODER_CROP, kind=kind)
+        return SelfOracleConfig(frame_shape=[h, w], input_shape=list(AUTOENCODER_INPUT), kind=kind)

@@ -36,8 +36,10 @@ class LeoRoverNet(MarmotModel):
                 layers.append(IntegerMaskDropout(conv_drop))
             channels = out
         self.features = nn.Sequential(*layers, nn.Flatten())
-        self.dense = nn.Sequential(nn.Linear(64 * 3 * 6, 100), nn.ReLU(), nn.Dropout(config.dropout),
-                                   nn.Linear(100, 50), nn.ReLU(), nn.Dropout(config.dropout))
+        # dense 100 and 50 are linear, as in the reference model (jonayerdi/marmot utils/sut.py,
+        # leorover_scripts/LeoRover_MutantTraining.py: Dense(units=100, activation='linear'))
+        self.dense = nn.Sequential(nn.Linear(64 * 3 * 6, 100), nn.Dropout(config.dropout),
+                                   nn.Linear(100, 50), nn.Dropout(config.dropout))
         self.linear_head = nn.Linear(50, 1)
         self.angular_head = nn.Linear(50, 1)
         self.to(memory_format=torch.channels_last)

@@ -1,5 +1,6 @@
 """SelfOracle autoencoders on the camera frame (YUV, or RGB as ThirdEye has it); the score is the
-reconstruction error.
+reconstruction error. The layers are the reference's (jonayerdi/marmot and testingautomated-usi/
+selforacle `selforacle/.../autoencoders/*.py`), trained on the reconstruction MSE alone as there.
 
 Kinds are registered builders (`@autoencoder`), so a new kind is one entry, not a new branch."""
 
@@ -69,22 +70,24 @@ def upsampled_conv(x: torch.Tensor, conv: nn.Conv2d) -> torch.Tensor:
 
 
 class _UpsampledOutput(nn.Sequential):
-    """A decoder whose last layers are a nearest 2x up-sampling and a 3x3 convolution, run as
-    `upsampled_conv`; its layers and weights are those of the plain nn.Sequential."""
+    """A decoder whose last layers are a nearest 2x up-sampling, a 3x3 convolution and a batch norm,
+    the first two run as `upsampled_conv`; its layers and weights are those of the plain nn.Sequential."""
 
     def __init__(self, *layers: nn.Module):
         super().__init__(*layers)
-        *_, upsample, conv = layers
+        *_, upsample, conv, norm = layers
         if not (isinstance(upsample, nn.Upsample) and upsample.scale_factor == 2 and upsample.mode == "nearest"
                 and isinstance(conv, nn.Conv2d) and conv.kernel_size == (3, 3) and conv.stride == (1, 1)
-                and conv.padding == (1, 1) and conv.groups == 1 and conv.dilation == (1, 1)):
-            raise ValueError("_UpsampledOutput: the last layers must be Upsample(scale_factor=2) and a 3x3 Conv2d, padding 1")
+                and conv.padding == (1, 1) and conv.groups == 1 and conv.dilation == (1, 1)
+                and isinstance(norm, nn.BatchNorm2d)):
+            raise ValueError("_UpsampledOutput: the last layers must be Upsample(scale_factor=2), a 3x3 Conv2d, padding 1, "
+                             "and a BatchNorm2d")
 
     def forward(self, x):
-        *layers, _, conv = self
+        *layers, _, conv, norm = self
         for layer in layers:
             x = layer(x)
-        return upsampled_conv(x, conv)
+        return norm(upsampled_conv(x, conv))
 
 
 @autoencoder("SAE")
@@ -95,26 +98,30 @@ def sae(config, pixels):
 
 @autoencoder("DAE")
 def dae(config, pixels):
-    """Dense 256-128-64-128-256."""
-    return (nn.Sequential(nn.Flatten(), *_dense([pixels, 256, 128, 64])),
+    """Dense 256-128-64-128-256, the bottleneck of 64 sigmoid (the others ReLU)."""
+    return (nn.Sequential(nn.Flatten(), *_dense([pixels, 256, 128]), nn.Linear(128, 64), nn.Sigmoid()),
             nn.Sequential(*_dense([64, 128, 256]), nn.Linear(256, pixels)))
 
 
 @autoencoder("CAE", convolutional=True)
 def cae(config, pixels):
-    """Convolutions 64-32-16 with batch norm, max-pool / up-sample. The last up-sampling and
-    convolution run as one (`upsampled_conv`); the earlier pairs, with 32 and 64 output channels,
-    run faster as they are (by 5-23 %)."""
+    """Convolutions 64-32-16 with batch norm, max-pool / up-sample, and the 3-channel output
+    convolution with a batch norm too. The last up-sampling and convolution run as one
+    (`upsampled_conv`); the earlier pairs, with 32 and 64 output channels, run faster as they are
+    (by 5-23 %)."""
     encoder = nn.Sequential(*_conv_block(3, 64, nn.MaxPool2d(2)), *_conv_block(64, 32, nn.MaxPool2d(2)),
                             *_conv_block(32, 16, nn.MaxPool2d(2)))
     decoder = _UpsampledOutput(*_conv_block(16, 16, nn.Upsample(scale_factor=2)), *_conv_block(16, 32, nn.Upsample(scale_factor=2)),
-                               *_conv_block(32, 64, nn.Upsample(scale_factor=2)), nn.Conv2d(64, 3, 3, padding=1))
+                               *_conv_block(32, 64, nn.Upsample(scale_factor=2)), nn.Conv2d(64, 3, 3, padding=1),
+                               nn.BatchNorm2d(3))
     return encoder, decoder
 
 
 @autoencoder("VAE", variational=True)
 def vae(config, pixels):
-    """Hidden 512, a latent of `config.latent` (mean and log-variance)."""
+    """Hidden 512, a latent of `config.latent` (mean and log-variance): the decoder gets a sampled
+    latent in training and scoring alike, and no KL term is trained, as in both references (their
+    VAE is compiled with loss='mean_squared_error')."""
     return (nn.Sequential(nn.Flatten(), *_dense([pixels, 512]), nn.Linear(512, 2 * config.latent)),
             nn.Sequential(*_dense([config.latent, 512]), nn.Linear(512, pixels)))
 
@@ -148,35 +155,40 @@ class SelfOracleAutoencoder(MarmotModel):
 
         return torch.from_numpy(np.stack([image(f) for f in frames])).permute(0, 3, 1, 2).contiguous()
 
-    def forward(self, images: torch.Tensor):
-        """uint8 image (N, 3, h, w) -> reconstruction in [0, 1] (N, 3, h, w), and the VAE's KL term."""
+    def forward(self, images: torch.Tensor, noise: torch.Tensor | None = None) -> torch.Tensor:
+        """uint8 image (N, 3, h, w) -> reconstruction in [0, 1] (N, 3, h, w). A VAE decodes
+        mean + noise * std of its latent; `noise` (N, latent) standard normal, drawn here if not given."""
         x = images.float() / 255
         if self.kind.convolutional:
             x = x.contiguous(memory_format=torch.channels_last)
         code = self.encoder(x)
-        kl = None
         if self.kind.variational:
             mean, log_var = code.chunk(2, dim=1)
-            code = mean + torch.randn_like(mean) * torch.exp(0.5 * log_var) if self.training else mean
-            kl = -0.5 * torch.mean(torch.sum(1 + log_var - mean**2 - log_var.exp(), dim=1))
-        return torch.sigmoid(self.decoder(code)).reshape(-1, *self.input), kl
+            code = mean + (torch.randn_like(mean) if noise is None else noise) * torch.exp(0.5 * log_var)
+        return torch.sigmoid(self.decoder(code)).reshape(-1, *self.input)
 
-    def reconstruction_error(self, images: torch.Tensor) -> torch.Tensor:
+    def reconstruction_error(self, images: torch.Tensor, noise: torch.Tensor | None = None) -> torch.Tensor:
         """Per-image mean squared error (N,) of the reconstruction."""
-        recon, _ = self(images)
-        return ((recon.float() - images.float() / 255) ** 2).flatten(1).mean(1)
+        return ((self(images, noise).float() - images.float() / 255) ** 2).flatten(1).mean(1)
 
     def training_loss(self, images, _):
-        """Reconstruction MSE, plus the VAE's KL term per value."""
-        recon, kl = self(images)
-        loss = ((recon.float() - images.float() / 255) ** 2).mean()
-        return loss if kl is None else loss + kl.float() / recon[0].numel()
+        """Reconstruction MSE."""
+        return ((self(images).float() - images.float() / 255) ** 2).mean()
 
     @torch.no_grad()
-    def predict(self, frames: np.ndarray) -> np.ndarray:
-        """Per-image reconstruction error float32 (N,) of uint8 RGB frames."""
+    def predict(self, frames: np.ndarray, rng: np.random.Generator | None = None) -> np.ndarray:
+        """Per-image reconstruction error float32 (N,) of uint8 RGB frames. A VAE's latent noise
+        comes from `rng`, one draw per frame in order (default: a generator seeded 0), so
+        scoring frame by frame or in batches gives the same errors."""
         self.eval()
         convolutional = self.kind.convolutional
+        noise = None
+        if self.kind.variational:
+            rng = np.random.default_rng(0) if rng is None else rng
+            noise = torch.from_numpy(rng.standard_normal((len(frames), self.config.latent), dtype=np.float32))
+
+        def errors(index: np.ndarray) -> np.ndarray:  # one batch's frame indices
+            return self.reconstruction_error(self.preprocess(frames[index]), None if noise is None else noise[index]).float().numpy()
+
         with torch.autocast("cpu", torch.bfloat16, enabled=convolutional and bf16_supported()):
-            return in_batches(lambda chunk: self.reconstruction_error(self.preprocess(chunk)).float().numpy(),
-                              frames, 8 if convolutional else INFERENCE_BATCH)
+            return in_batches(errors, np.arange(len(frames)), 8 if convolutional else INFERENCE_BATCH)
