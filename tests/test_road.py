@@ -307,7 +307,7 @@ def test_record_and_train_dave2(dave2_smoke):
     assert data.inputs(load_model(run / "models" / "selforacle-sae")).shape[1:] == (3, 80, 160)
     card = (run / "models" / "dave2" / "README.md").read_text()
     assert "ThirdEye" in card and "training-lake" in card
-    assert "dropout 0.99 after the last convolution" in (run / "models" / "mutant-rcd-1-1" / "README.md").read_text()
+    assert "dropout 0.0 after the last convolution" in (run / "models" / "mutant-rcd-1-1" / "README.md").read_text()
     assert "dropout 0.05 after every hidden layer, sampled" in (run / "models" / "dave2-mcdropout" / "README.md").read_text()
     code, out, err = marmot("drive", "--case-study", "dave2", "--model", str(run / "models" / "dave2"), "--circuit", "lake",
                             "--laps", "0.05", "--json")
@@ -317,7 +317,7 @@ def test_record_and_train_dave2(dave2_smoke):
 
 def test_thirdeyes_deepcrime_mutants_of_dave2():
     """ACH changes Keras layer 4's activation, RAW regularises layer 3 (Keras' 0.01), RCD the rate of
-    layer 6, the dropout after the convolutions (1.0 -> 0.99), and only that one in the MC-dropout
+    layer 6, the dropout after the convolutions (1.0: none, as in Keras 2.2), and only that one in the MC-dropout
     twin; LCH the loss; TCL on a one-output model is Gaussian label noise."""
     from marmot_hub.training.mutations import Mutation, apply_mutation
     from marmot_hub.training.recipes import load_recipe
@@ -336,7 +336,7 @@ def test_thirdeyes_deepcrime_mutants_of_dave2():
     with torch.no_grad():
         penalty = float(raw.training_loss(x, y) - plain.training_loss(x, y))
     assert penalty == pytest.approx(0.01 * float(conv3.weight.detach().abs().sum()), rel=1e-4)
-    assert build_model(Mutation("RCD", 1.0).configure(base)).layers[10].p == 0.99
+    assert build_model(Mutation("RCD", 1.0).configure(base)).layers[10].p == 0.0
     twin_config = CASE.driving_config(**load_recipe("mcdropout", "quick", CASE).config_changes())
     twin = build_model(Mutation("RCD", 0.75).configure(twin_config))
     rates = [(type(layer).__name__, layer.p) for layer in twin.layers if isinstance(layer, torch.nn.Dropout)]

@@ -153,9 +153,12 @@ def add_weights_regularisation(kind, config):
 
 @network_operator("RCD", parameter="rate")
 def change_dropout_rate(rate, config):
-    """The rate of the dropout layer (Keras layer 6, after the convolutions); 1.0, which would zero the
-    layer, is 0.99. Only that layer: a mutant's MC-dropout twin keeps its own rate after every other layer."""
-    return replace(config, layer_dropout={**config.layer_dropout, DROPOUT_LAYER: min(float(rate), 0.99)})
+    """The rate of the dropout layer (Keras layer 6, after the convolutions). Only that layer: a
+    mutant's MC-dropout twin keeps its own rate after every other layer. A rate outside (0, 1) is no
+    dropout, as in the Keras DeepCrime trained ThirdEye's mutants with (2.2: `Dropout.call` passes
+    its input through unless 0 < rate < 1; tf.keras refuses a rate of 1), so RCD 1.0 drops nothing."""
+    rate = float(rate)
+    return replace(config, layer_dropout={**config.layer_dropout, DROPOUT_LAYER: rate if 0 < rate < 1 else 0.0})
 
 
 @network_operator("LCH", choices=("mae",))

@@ -1,6 +1,6 @@
 # The 18 DeepCrime mutants of Dave-2 that ThirdEye drove (tsigalko18/ase22 README,
 # udacity_<operator>_mutated0_MP_<parameters>): RAW add_weights_regularisation (Keras layer 3),
-# ACH change_activation_function (layer 4), RCD change_dropout_rate (layer 6; 1.0 is 0.99),
+# ACH change_activation_function (layer 4), RCD change_dropout_rate (layer 6; 1.0 is no dropout, as Keras 2.2 has it),
 # TCL change_label (regression form: Gaussian label noise, std(y) x 12.5 % / 25 %), LCH
 # change_loss_function. The paper drives each for one lap as an internal anomaly and files the drive by
 # what happened, so all 18 are listed as aimed at the misbehaving set. Each gets ThirdEye's recipe.
