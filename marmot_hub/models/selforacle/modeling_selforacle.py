@@ -181,8 +181,7 @@ class SelfOracleAutoencoder(MarmotModel):
         comes from `rng`, one draw per frame in order (default: a generator seeded 0), so
         scoring frame by frame or in batches gives the same errors."""
         self.eval()
-        convolutional = self.kind.convolutional
-        noise = None
+        convolutional, frames, noise = self.kind.convolutional, np.asarray(frames), None
         if self.kind.variational:
             rng = np.random.default_rng(0) if rng is None else rng
             noise = torch.from_numpy(rng.standard_normal((len(frames), self.config.latent), dtype=np.float32))
