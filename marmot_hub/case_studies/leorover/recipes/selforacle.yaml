@@ -1,4 +1,4 @@
-# SelfOracle autoencoders (SAE, DAE, CAE, VAE) on the YUV 80x160 crop, augmentation on 60% of samples.
+# SelfOracle autoencoders (SAE, DAE, CAE, VAE) on the YUV frame resized to 80x160, augmentation on 60% of samples.
 # The CAE (full-resolution convolutions) is the slowest family to train here (~100 images/s).
 smoke:
   kinds: [SAE, DAE, CAE, VAE]
