@@ -163,33 +163,69 @@ def test_mc_dropout_passes_differ_and_reset_per_episode(models):
     assert not np.allclose(monitor.score(frames, seed=1), monitor.score(frames, seed=2))
 
 
+def test_mc_dropout_draws_fresh_masks_for_every_frame_whatever_the_batches(models):
+    """As Keras' Dropout(training=True) in marmot and ThirdEye: the same image twice in an episode
+    gets other masks, so another score; online and in batches of any size a frame scores the same."""
+    monitor = build_monitor("MCDropout", MonitorContext(models))
+    frames = np.repeat(road_frames(1), 9, axis=0)
+    offline = monitor.score(frames, seed=5)
+    assert len(np.unique(offline)) == len(frames)
+    assert np.allclose(monitor.score(frames, seed=5, batch_size=4), offline, rtol=1e-5, atol=1e-7)
+    monitor.start_episode(5)
+    online = [monitor.score_frame(frame) for frame in frames]
+    assert np.allclose(online, offline, rtol=1e-5, atol=1e-7)
+
+
+def test_mc_dropout_drops_each_element_with_its_rate():
+    rng = np.random.default_rng(0)
+    for p in (0.05, 0.5, 0.9):
+        drops = mc_dropout.dropped(400_000, p, rng)
+        assert abs(len(drops) / 400_000 - p) < 0.003 and (np.diff(drops) > 0).all() and 0 <= drops[0] and drops[-1] < 400_000
+    gaps = np.diff(mc_dropout.dropped(400_000, 0.05, rng))  # a Bernoulli process: geometric gaps, mean 1 / p
+    assert abs(gaps.mean() - 20) < 0.3 and abs((gaps == 1).mean() - 0.05) < 0.005
+    assert len(mc_dropout.dropped(10, 0.0, rng)) == 0 and list(mc_dropout.dropped(10, 1.0, rng)) == list(range(10))
+    first = mc_dropout.dropped(1000, 0.05, mc_dropout.frame_generator(3, 7))
+    assert np.array_equal(first, mc_dropout.dropped(1000, 0.05, mc_dropout.frame_generator(3, 7)))
+    assert not np.array_equal(first, mc_dropout.dropped(1000, 0.05, mc_dropout.frame_generator(3, 8)))
+
+
 def test_mc_dropout_is_the_spread_of_its_thinned_networks(models, monkeypatch):
-    """Pass p is the network with every dropout's output times its p-th mask (drawn once per episode
-    from the seed, in layer order), however the monitor lays the passes out in memory."""
+    """Pass p of frame f is the network with every dropout's output times its p-th mask, drawn from
+    frame f's generator layer after layer, in the layer's memory order (a channels-last map's
+    (H, W, C)); however the monitor lays the passes out, each pass computed on its own agrees."""
     monkeypatch.setattr(mc_dropout, "bf16_supported", lambda: False)  # the reference below runs in fp32
     monitor = build_monitor("MCDropout", MonitorContext(models))
     model, frames = monitor.model, road_frames(12)
     scores = monitor.score(frames, seed=4)
     dropouts = [m for m in model.modules() if isinstance(m, torch.nn.Dropout)]
-    x, shapes = model.preprocess(frames), {}
+    x, layouts = model.preprocess(frames), {}
 
-    def forward(hook):
+    def forward(inputs, hook):
         handles = [d.register_forward_hook(hook) for d in dropouts]
         with torch.no_grad():
-            out = model.eval()(x)[:, model.steering_index]
+            out = model.eval()(inputs)[:, model.steering_index]
         for handle in handles:
             handle.remove()
         return out
 
-    def record_shape(module, inputs, output):
-        shapes[module] = output.shape[1:]
+    def record_layout(module, inputs, output):
+        shape = tuple(output.shape[1:])
+        last = output.dim() == 4 and output.is_contiguous(memory_format=torch.channels_last)
+        layouts[module] = (shape[1], shape[2], shape[0]) if last else shape, last
 
-    forward(record_shape)
-    generator = torch.Generator().manual_seed(4)
-    masks = {d: (torch.rand((monitor.passes, 1, *shapes[d]), generator=generator) < 1 - d.p).float() / (1 - d.p)
-             for d in dropouts}
-    passes = [forward(lambda module, inputs, output, p=p: output * masks[module][p]) for p in range(monitor.passes)]
-    assert np.allclose(scores, torch.stack(passes).std(0, unbiased=False).numpy(), rtol=1e-4, atol=1e-6)
+    forward(x[:1], record_layout)
+    spreads = []
+    for f in range(len(frames)):
+        generator, masks = mc_dropout.frame_generator(4, f), {}
+        for d in dropouts:
+            memory, last = layouts[d]
+            mask = torch.full((monitor.passes * int(np.prod(memory)),), 1 / (1 - d.p))
+            mask[torch.from_numpy(mc_dropout.dropped(len(mask), d.p, generator))] = 0
+            mask = mask.view(monitor.passes, *memory)
+            masks[d] = mask.permute(0, 3, 1, 2) if last else mask
+        passes = [forward(x[f:f + 1], lambda module, inputs, output, p=p: output * masks[module][p]) for p in range(monitor.passes)]
+        spreads.append(torch.cat(passes).std(unbiased=False).item())
+    assert np.allclose(scores, spreads, rtol=1e-4, atol=1e-6)
 
 
 def test_live_monitor_raises_alarms_through_the_callback(models):

@@ -1,15 +1,20 @@
 """MC Dropout (Gal & Ghahramani 2016): the standard deviation of the steering over stochastic passes.
 
-The passes (the model config's `mc_passes`: the paper's 16 unless a recipe says otherwise) draw
-their dropout masks once per episode from its seed and share them over all its frames: every frame
-still gets `passes` differently thinned networks, and a frame scores the same online and in a
-batch (masks drawn per forward pass would depend on the batch size). What comes before the first
-dropout layer sees the same input in every pass, so it runs once and the first masks make the
-passes' copies of its output (a third of the cost of a Dave-2 pass, a fifth of a LeoRover one).
-The passes run in bf16 where the CPU has bf16 units: 1.5x faster, and the scores of an episode
-correlate with fp32 ones at 0.99999 (the spread between passes is far above bf16's rounding; MR
-scores, small differences of nearly equal outputs, stay in fp32).
+The passes (the model config's `mc_passes`: the paper's 16 unless a recipe says otherwise) thin
+the network with fresh dropout masks at every pass of every frame, as marmot's and ThirdEye's
+Keras `Dropout(training=True)` does. A frame's masks come from its own generator, keyed by the
+episode seed and the frame's place in the episode, so a frame scores the same online and in a
+batch of any size. What comes before the first dropout layer sees the same input in every pass,
+so it runs once and the first masks make the passes' copies of its output (a third of the cost
+of a Dave-2 pass, a fifth of a LeoRover one). A mask is drawn as the positions it drops: the gaps
+between them are geometric, so at the rate 0.05 one draw in twenty elements (`dropped`). The
+passes run in bf16 where the CPU has bf16 units: 1.5x faster, and the scores of an episode
+correlated with fp32 ones at 0.99999 (measured with masks drawn once per episode; the spread
+between passes is far above bf16's rounding; MR scores, small differences of nearly equal
+outputs, stay in fp32).
 """
+
+import math
 
 import numpy as np
 import torch
@@ -24,22 +29,44 @@ from marmot_hub.monitors.base import Monitor
 PASS_BATCH = 128
 
 
+def frame_generator(seed: int, position: int) -> np.random.Generator:
+    """The generator of the masks of one frame: the episode's seed and the frame's place in it."""
+    return np.random.Generator(np.random.SFC64(np.random.SeedSequence([seed, position])))
+
+
+def dropped(n: int, p: float, rng: np.random.Generator) -> np.ndarray:
+    """Sorted indices of the elements of n that a dropout of rate p drops, each one independently
+    with probability p: the gaps between dropped elements are geometric, floor(E / -log(1 - p)) + 1
+    of exponentials E."""
+    if p <= 0:
+        return np.zeros(0, np.int64)
+    if p >= 1:
+        return np.arange(n)
+    rate, parts, last = -math.log1p(-p), [], -1
+    while last < n:
+        expected = (n - last) * p
+        gaps = np.floor(rng.standard_exponential(int(expected + 6 * math.sqrt(expected) + 16), np.float32) / rate)
+        parts.append(last + np.cumsum(gaps.astype(np.int64) + 1))
+        last = parts[-1][-1]
+    found = np.concatenate(parts)
+    return found[found < n]
+
+
 class MCDropout(Monitor):
     name = "MCDropout"
 
     def __init__(self, model):
         self.model, self.passes = model, model.config.mc_passes
-        self._masks, self._generator = {}, torch.Generator()
         dropouts = [m for m in model.modules() if isinstance(m, nn.Dropout)]
         if not dropouts:
             raise ValueError("MCDropout: the model has no dropout layers")
         for module in dropouts:
             module.register_forward_hook(self._thin)
         self._active = self._repeated = False
+        self.start_episode(0)
 
     def start_episode(self, seed: int = 0) -> None:
-        self._generator.manual_seed(seed)
-        self._masks = {}
+        self.seed, self.position, self._generators = seed, 0, []
 
     def _thin(self, module, inputs, output):
         if not self._active:
@@ -47,15 +74,17 @@ class MCDropout(Monitor):
         # a channels-last feature map is thinned as the (N, H, W, C) array it is in memory: no transposing copies
         last = output.dim() == 4 and output.is_contiguous(memory_format=torch.channels_last)
         dense = output.permute(0, 2, 3, 1) if last else output
-        if module not in self._masks:
-            keep = 1 - module.p
-            mask = (torch.rand((self.passes, 1, *output.shape[1:]), generator=self._generator) < keep).to(output.dtype) / keep
-            self._masks[module] = mask.permute(0, 1, 3, 4, 2).contiguous() if last else mask
-        if self._repeated:
-            thinned = dense.reshape(self.passes, -1, *dense.shape[1:]) * self._masks[module]
-        else:  # the first dropout of this forward: from here on, one copy per pass (the mask makes them)
-            thinned, self._repeated = dense.unsqueeze(0) * self._masks[module], True
-        thinned = thinned.reshape(-1, *dense.shape[1:])
+        frames, shape = len(self._generators), dense.shape[1:]
+        if self._repeated:  # rows are frame after frame, each frame's passes together
+            source = dense.reshape(frames, self.passes, *shape)
+        else:  # the first dropout of this forward: from here on, one copy per pass (the masks make them)
+            source, self._repeated = dense.unsqueeze(1).expand(frames, self.passes, *shape), True
+        thinned = torch.empty((frames, self.passes, *shape), dtype=output.dtype)
+        torch.mul(source, 1 / (1 - module.p) if module.p < 1 else 0.0, out=thinned)  # kept ones scaled as in training
+        block = thinned[0].numel()
+        drops = [dropped(block, module.p, rng) + f * block for f, rng in enumerate(self._generators)]
+        thinned.view(-1).index_fill_(0, torch.from_numpy(np.concatenate(drops)), 0)
+        thinned = thinned.reshape(-1, *shape)
         return thinned.permute(0, 3, 1, 2) if last else thinned
 
     def score_batch(self, frames, outputs=None):
@@ -63,12 +92,14 @@ class MCDropout(Monitor):
 
     @torch.no_grad()
     def _score_chunk(self, frames):
-        masks = self.model.preprocess(frames)
+        inputs = self.model.preprocess(frames)
         self.model.eval()
+        self._generators = [frame_generator(self.seed, self.position + i) for i in range(len(frames))]
+        self.position += len(frames)
         self._active, self._repeated = True, False
         try:
             with torch.autocast("cpu", torch.bfloat16, enabled=bf16_supported()):
-                steering = self.model(masks)[:, self.model.steering_index].reshape(self.passes, len(frames))
+                steering = self.model(inputs)[:, self.model.steering_index].reshape(len(frames), self.passes)
         finally:
             self._active = False
-        return steering.float().std(dim=0, unbiased=False).numpy().astype(np.float64)
+        return steering.float().std(dim=1, unbiased=False).numpy().astype(np.float64)
