@@ -11,6 +11,7 @@ that the workers' fixtures wait for."""
 import json
 import os
 import signal
+import sys
 import threading
 import time
 import traceback
@@ -31,6 +32,7 @@ from test_cli import marmot  # noqa: E402
 # with one torch thread per task, as a Ray run has: a Ray run's bytes
 SMOKE = ("--preset", "smoke", "--executor", "serial", "--threads", "1")
 RUNS = {}  # fixture name -> make(folder, cluster): that run in a new folder; in the order their tests go
+WAIT_LIMIT_S = 40 * 60  # the whole CI's budget: a test waiting longer for a run waits for one that will not come
 
 
 def benchmark_run(make):
@@ -129,9 +131,12 @@ class BenchmarkRuns:
 
     def _publish_outcome(self, name: str, make):
         try:
-            _publish(self.folder / f"{name}.json", {"result": make()})
-        except BaseException:  # noqa: BLE001 - the test waiting for it reports it
-            _publish(self.folder / f"{name}.json", {"error": traceback.format_exc()})
+            try:
+                _publish(self.folder / f"{name}.json", {"result": make()})
+            except BaseException:  # noqa: BLE001 - the test waiting for it reports it
+                _publish(self.folder / f"{name}.json", {"error": traceback.format_exc()})
+        except BaseException:  # noqa: BLE001 - not even the error could be written (a full disk): say it here
+            print(f"{name}: its outcome could not be published:\n{traceback.format_exc()}", file=sys.__stderr__, flush=True)
 
     def close(self):
         self.pool.shutdown(wait=True)
@@ -155,7 +160,12 @@ def _publish(path: Path, payload: dict):
 
 
 def _wait_for(path: Path):
+    """The published result; fails once the CI's budget has passed without one (its maker died mute)."""
+    deadline = time.monotonic() + WAIT_LIMIT_S
     while not path.is_file():
+        if time.monotonic() > deadline:
+            pytest.fail(f"{path}: nothing published in {WAIT_LIMIT_S // 60} minutes; the owner's stderr says why",
+                        pytrace=False)
         time.sleep(1)
     payload = json.loads(path.read_text())
     if "error" in payload:

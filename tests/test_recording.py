@@ -199,6 +199,27 @@ def test_frames_are_fast_pngs_embedded_in_batches_and_lerobot_is_left_as_found(t
     np.testing.assert_array_equal(read_frames(tmp_path / "ds")["image"], frames["image"])
 
 
+def test_writing_and_reading_leave_nothing_in_the_datasets_cache(tmp_path, monkeypatch):
+    """`datasets` copies every parquet file lerobot opens into its cache and never removes the copy:
+    writes and reads (in threads too) go through a scratch cache, gone afterwards, and what was
+    read stays readable."""
+    import datasets.config
+    from concurrent.futures import ThreadPoolExecutor
+
+    cache = tmp_path / "hf-cache"
+    monkeypatch.setattr(datasets.config, "HF_DATASETS_CACHE", cache)
+    write(tmp_path / "ds", [1])
+    write(tmp_path / "ds", [2], resume=True)
+    with ThreadPoolExecutor(2) as pool:
+        opened = list(pool.map(lambda _: load_dataset(tmp_path / "ds"), range(3)))
+    frames = read_frames(tmp_path / "ds")
+    assert not list(cache.iterdir()) and datasets.config.HF_DATASETS_CACHE == cache
+    assert not list(tmp_path.glob("**/*.arrow"))
+    for ds in opened:
+        assert_matches(ds, [make_frames(1), make_frames(2)])
+    np.testing.assert_array_equal(frames["image"], np.concatenate([make_frames(1)["image"], make_frames(2)["image"]]))
+
+
 @pytest.mark.parametrize("field, bad", [
     ("image", np.zeros((15, 120, 160), np.uint8)),
     ("image", np.zeros((15, 120, 160, 3), np.float32)),

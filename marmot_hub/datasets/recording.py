@@ -15,6 +15,7 @@ import os
 import re
 import shutil
 import tempfile
+import threading
 from pathlib import Path
 
 import numpy as np
@@ -163,9 +164,13 @@ def check_dataset(path: Path) -> dict:
 
 def load_dataset(path: Path):
     """The folder as a LeRobotDataset, after check_dataset. A folder a crash left half-written is
-    refused, as lerobot would try to download it from the Hub instead."""
+    refused, as lerobot would try to download it from the Hub instead. Its tables are opened
+    here, through a scratch cache (`_scratch_datasets_cache`)."""
     doc = check_dataset(path)
-    return _lerobot()(doc["repo_id"], root=Path(path), video_backend="pyav")
+    with _scratch_datasets_cache():
+        dataset = _lerobot()(doc["repo_id"], root=Path(path), video_backend="pyav")
+        dataset.hf_dataset  # noqa: B018 - lerobot opens the data table on first use
+    return dataset
 
 
 def _parquet_files(root: Path) -> list[str]:
@@ -321,31 +326,58 @@ def _lerobot_tamed(digest: str):
     paths of lerobot's temporary PNGs: the episode's content hash instead makes identical episodes
     byte-identical wherever the folder lives. Each resume converts all of meta/episodes into a
     fresh Arrow cache: only the last episode is read (`_latest_episode`), and what `datasets` still
-    caches goes to a scratch folder instead of ~/.cache. Frames are encoded at PNG_LEVEL and
+    caches goes to a scratch folder (`_scratch_datasets_cache`). Frames are encoded at PNG_LEVEL and
     embedded in batches (`_write_png_fast`, `_embed_images_batched`): the two took 80 % of a write."""
     import datasets.arrow_dataset
-    import datasets.config
     import lerobot.datasets.dataset_metadata as metadata
     import lerobot.datasets.dataset_writer as writer
     import lerobot.datasets.image_writer as image_writer
 
     write_image = image_writer.write_image
-    saved = (datasets.arrow_dataset.generate_fingerprint, datasets.config.HF_DATASETS_CACHE, metadata.load_episodes,
-             write_image, writer.embed_images)
+    saved = (datasets.arrow_dataset.generate_fingerprint, metadata.load_episodes, write_image, writer.embed_images)
     bars = not datasets.utils.are_progress_bars_disabled()  # add_episode hides the per-episode "Map" bar
-    with tempfile.TemporaryDirectory(prefix="marmot-hf-cache-") as scratch:
+    with _scratch_datasets_cache():
         datasets.arrow_dataset.generate_fingerprint = lambda dataset: digest
-        datasets.config.HF_DATASETS_CACHE = Path(scratch)
         metadata.load_episodes = _latest_episode
         image_writer.write_image = _write_png_fast(write_image)  # the writer threads look it up at each frame
         writer.embed_images = _embed_images_batched
         try:
             yield
         finally:
-            (datasets.arrow_dataset.generate_fingerprint, datasets.config.HF_DATASETS_CACHE, metadata.load_episodes,
-             image_writer.write_image, writer.embed_images) = saved
+            (datasets.arrow_dataset.generate_fingerprint, metadata.load_episodes, image_writer.write_image,
+             writer.embed_images) = saved
             if bars:
                 datasets.utils.enable_progress_bars()
+
+
+_scratch_lock, _scratch = threading.Lock(), {"users": 0, "saved": None, "folder": None}
+
+
+@contextlib.contextmanager
+def _scratch_datasets_cache():
+    """Points `datasets`' cache at a scratch folder inside it (the cache's disk: /tmp may be memory)
+    while lerobot opens or writes a folder, and removes it when the process's last user is done.
+    `datasets` converts every parquet file it opens into an Arrow copy in its cache, under a new
+    name for every folder and every change, and never removes one: in ~/.cache/huggingface/datasets
+    they filled the disk (59 GB in a day of benchmarks and tests). The tables stay readable: they
+    memory-map the removed files, which the system keeps until the tables are freed."""
+    import datasets.config
+
+    with _scratch_lock:
+        if not _scratch["users"]:
+            _scratch["saved"] = datasets.config.HF_DATASETS_CACHE
+            Path(_scratch["saved"]).mkdir(parents=True, exist_ok=True)
+            _scratch["folder"] = tempfile.mkdtemp(prefix="marmot-scratch-", dir=_scratch["saved"])
+            datasets.config.HF_DATASETS_CACHE = Path(_scratch["folder"])
+        _scratch["users"] += 1
+    try:
+        yield
+    finally:
+        with _scratch_lock:
+            _scratch["users"] -= 1
+            if not _scratch["users"]:
+                datasets.config.HF_DATASETS_CACHE = _scratch["saved"]
+                shutil.rmtree(_scratch["folder"], ignore_errors=True)
 
 
 def _validate(frames: dict, fields: dict, features: dict) -> int:
