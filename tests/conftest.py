@@ -193,6 +193,18 @@ def pytest_collection_modifyitems(session, config, items):
         _publish(shared_folder(config._tmp_path_factory) / "needed.json", {"result": config.stash[NEEDED]})
 
 
+@pytest.hookimpl(trylast=True)  # after the temp-folder plugin's own
+def pytest_configure(config):
+    """`datasets`' cache in the session's temp folder, not the user's ~/.cache: for this process and
+    the workers and commands it starts. The tests' own LeRobotDataset opens leave Arrow copies
+    there, and a command they kill its scratch folder."""
+    import datasets.config
+
+    cache = config._tmp_path_factory.getbasetemp() / "hf-datasets-cache"
+    os.environ["HF_DATASETS_CACHE"] = str(cache)
+    datasets.config.HF_DATASETS_CACHE = cache
+
+
 NEEDED, OWNER = pytest.StashKey[list](), pytest.StashKey[BenchmarkRuns]()
 
 
