@@ -220,6 +220,24 @@ def test_writing_and_reading_leave_nothing_in_the_datasets_cache(tmp_path, monke
     np.testing.assert_array_equal(frames["image"], np.concatenate([make_frames(1)["image"], make_frames(2)["image"]]))
 
 
+def test_a_killed_process_scratch_folder_is_removed_by_the_next_one(tmp_path, monkeypatch):
+    """A process killed inside a read or write leaves its scratch folder: the next process that opens
+    one in that cache removes it, and leaves those of live processes alone."""
+    import datasets.config
+    import socket
+
+    cache = tmp_path / "hf-cache"
+    monkeypatch.setattr(datasets.config, "HF_DATASETS_CACHE", cache)
+    ended = subprocess.Popen(["true"])
+    ended.wait()
+    dead, live = (cache / f"marmot-scratch-{socket.gethostname()}-{pid}-x1" for pid in (ended.pid, os.getppid()))
+    for folder in (dead, live):
+        (folder / "cache-0.arrow").parent.mkdir(parents=True)
+        (folder / "cache-0.arrow").write_bytes(b"copy")
+    write(tmp_path / "ds", [1])
+    assert sorted(cache.iterdir()) == [live]
+
+
 @pytest.mark.parametrize("field, bad", [
     ("image", np.zeros((15, 120, 160), np.uint8)),
     ("image", np.zeros((15, 120, 160, 3), np.float32)),

@@ -9,11 +9,13 @@ a copy of lerobot's rewritten metadata as of that commit. A resume rolls a dead 
 from __future__ import annotations
 
 import contextlib
+import glob
 import hashlib
 import json
 import os
 import re
 import shutil
+import socket
 import tempfile
 import threading
 from pathlib import Path
@@ -360,14 +362,16 @@ def _scratch_datasets_cache():
     `datasets` converts every parquet file it opens into an Arrow copy in its cache, under a new
     name for every folder and every change, and never removes one: in ~/.cache/huggingface/datasets
     they filled the disk (59 GB in a day of benchmarks and tests). The tables stay readable: they
-    memory-map the removed files, which the system keeps until the tables are freed."""
+    memory-map the removed files, which the system keeps until the tables are freed. A killed process
+    cannot remove its folder: the next one to open a scratch folder there does."""
     import datasets.config
 
     with _scratch_lock:
         if not _scratch["users"]:
             _scratch["saved"] = datasets.config.HF_DATASETS_CACHE
             Path(_scratch["saved"]).mkdir(parents=True, exist_ok=True)
-            _scratch["folder"] = tempfile.mkdtemp(prefix="marmot-scratch-", dir=_scratch["saved"])
+            _remove_dead_scratch_folders(Path(_scratch["saved"]))
+            _scratch["folder"] = tempfile.mkdtemp(prefix=f"{_scratch_prefix()}{os.getpid()}-", dir=_scratch["saved"])
             datasets.config.HF_DATASETS_CACHE = Path(_scratch["folder"])
         _scratch["users"] += 1
     try:
@@ -378,6 +382,30 @@ def _scratch_datasets_cache():
             if not _scratch["users"]:
                 datasets.config.HF_DATASETS_CACHE = _scratch["saved"]
                 shutil.rmtree(_scratch["folder"], ignore_errors=True)
+
+
+def _scratch_prefix() -> str:
+    """Scratch folders are named by host and process, so that a later process can tell a dead one's."""
+    return f"marmot-scratch-{socket.gethostname()}-"
+
+
+def _remove_dead_scratch_folders(cache: Path) -> None:
+    """Removes the scratch folders of this host's processes that are gone (killed before their cleanup)."""
+    prefix = _scratch_prefix()
+    for folder in cache.glob(f"{glob.escape(prefix)}*"):
+        pid = folder.name[len(prefix):].split("-")[0]
+        if pid.isdigit() and not _process_alive(int(pid)):
+            shutil.rmtree(folder, ignore_errors=True)
+
+
+def _process_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # another user's process
+        return True
+    return True
 
 
 def _validate(frames: dict, fields: dict, features: dict) -> int:
