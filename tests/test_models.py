@@ -137,13 +137,14 @@ def test_augmentation_is_seeded_and_keeps_shape():
     assert torch.equal(selforacle_augment(0.0)(yuv, None, np.random.default_rng(3))[0], yuv)
 
 
-def test_fit_learns_and_is_deterministic():
+@pytest.mark.parametrize("bf16", [False, True])  # True: bfloat16 autocast where the CPU has it, else fp32 again
+def test_fit_learns_and_is_deterministic(bf16):
     rng = np.random.default_rng(0)
     masks = torch.from_numpy((rng.random((256, 1, 120, 160)) < 0.1).astype(np.uint8))
     masks[:128, :, :, :80] = 1  # the left half lit: steer left
     labels = torch.zeros((256, 2))
     labels[:128, 1] = 0.5
-    cfg = FitConfig(epochs=4, batch_size=32, patience=4)
+    cfg = FitConfig(epochs=6, batch_size=32, patience=6, bf16=bf16)  # bf16 is still at 0.036 after 4 epochs, fp32 at 0.016
     results = []
     for _ in range(2):
         torch.manual_seed(1)
