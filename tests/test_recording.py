@@ -4,6 +4,7 @@ import os
 import subprocess
 import sys
 import textwrap
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -220,22 +221,38 @@ def test_writing_and_reading_leave_nothing_in_the_datasets_cache(tmp_path, monke
     np.testing.assert_array_equal(frames["image"], np.concatenate([make_frames(1)["image"], make_frames(2)["image"]]))
 
 
+HOLD_SCRATCH = """
+import sys, time
+import datasets.config
+from marmot_hub.datasets.recording import _scratch_datasets_cache
+with _scratch_datasets_cache():
+    print(datasets.config.HF_DATASETS_CACHE, flush=True)
+    time.sleep(600)
+"""
+
+
 def test_a_killed_process_scratch_folder_is_removed_by_the_next_one(tmp_path, monkeypatch):
     """A process killed inside a read or write leaves its scratch folder: the next process that opens
-    one in that cache removes it, and leaves those of live processes alone."""
+    one in that cache removes it, and leaves those of live processes alone. A folder's process is
+    alive while it holds the folder's lock, wherever it runs, whatever its pid."""
     import datasets.config
-    import socket
 
     cache = tmp_path / "hf-cache"
     monkeypatch.setattr(datasets.config, "HF_DATASETS_CACHE", cache)
-    ended = subprocess.Popen(["true"])
-    ended.wait()
-    dead, live = (cache / f"marmot-scratch-{socket.gethostname()}-{pid}-x1" for pid in (ended.pid, os.getppid()))
-    for folder in (dead, live):
-        (folder / "cache-0.arrow").parent.mkdir(parents=True)
-        (folder / "cache-0.arrow").write_bytes(b"copy")
-    write(tmp_path / "ds", [1])
-    assert sorted(cache.iterdir()) == [live]
+    env = {**os.environ, "HF_DATASETS_CACHE": str(cache)}
+    killed, live = (subprocess.Popen([sys.executable, "-c", HOLD_SCRATCH], stdout=subprocess.PIPE, text=True, env=env)
+                    for _ in range(2))
+    try:
+        folders = [Path(p.stdout.readline().strip()) for p in (killed, live)]
+        killed.kill()
+        killed.wait()
+        assert all(f.parent == cache and f.is_dir() for f in folders)
+        write(tmp_path / "ds", [1])
+        assert sorted(cache.iterdir()) == [folders[1]]
+    finally:
+        for p in (killed, live):
+            p.kill()
+            p.wait()
 
 
 @pytest.mark.parametrize("field, bad", [

@@ -9,13 +9,12 @@ a copy of lerobot's rewritten metadata as of that commit. A resume rolls a dead 
 from __future__ import annotations
 
 import contextlib
-import glob
+import fcntl
 import hashlib
 import json
 import os
 import re
 import shutil
-import socket
 import tempfile
 import threading
 from pathlib import Path
@@ -352,7 +351,8 @@ def _lerobot_tamed(digest: str):
                 datasets.utils.enable_progress_bars()
 
 
-_scratch_lock, _scratch = threading.Lock(), {"users": 0, "saved": None, "folder": None}
+_scratch_lock, _scratch = threading.Lock(), {"users": 0, "saved": None, "folder": None, "held": None}
+SCRATCH_PREFIX, SCRATCH_HELD = "marmot-scratch-", "held"
 
 
 @contextlib.contextmanager
@@ -370,9 +370,9 @@ def _scratch_datasets_cache():
         if not _scratch["users"]:
             _scratch["saved"] = datasets.config.HF_DATASETS_CACHE
             Path(_scratch["saved"]).mkdir(parents=True, exist_ok=True)
-            _remove_dead_scratch_folders(Path(_scratch["saved"]))
-            _scratch["folder"] = tempfile.mkdtemp(prefix=f"{_scratch_prefix()}{os.getpid()}-", dir=_scratch["saved"])
-            datasets.config.HF_DATASETS_CACHE = Path(_scratch["folder"])
+            _remove_unheld_scratch_folders(Path(_scratch["saved"]))
+            _scratch["folder"], _scratch["held"] = _new_held_folder(Path(_scratch["saved"]))
+            datasets.config.HF_DATASETS_CACHE = _scratch["folder"]
         _scratch["users"] += 1
     try:
         yield
@@ -382,30 +382,36 @@ def _scratch_datasets_cache():
             if not _scratch["users"]:
                 datasets.config.HF_DATASETS_CACHE = _scratch["saved"]
                 shutil.rmtree(_scratch["folder"], ignore_errors=True)
+                os.close(_scratch["held"])
 
 
-def _scratch_prefix() -> str:
-    """Scratch folders are named by host and process, so that a later process can tell a dead one's."""
-    return f"marmot-scratch-{socket.gethostname()}-"
+def _new_held_folder(cache: Path) -> tuple[Path, int]:
+    """A new scratch folder and the descriptor of its lock, an exclusive flock on its `held` file.
+    The system releases it when the process ends, however it ends, wherever the process ran: a
+    folder nobody holds is a killed process's. The folder gets its swept name only once held."""
+    staging = Path(tempfile.mkdtemp(prefix=f".{SCRATCH_PREFIX}", dir=cache))
+    held = os.open(staging / SCRATCH_HELD, os.O_CREAT | os.O_RDWR)
+    with contextlib.suppress(OSError):  # a file system without locks: no folder there is ever swept
+        fcntl.flock(held, fcntl.LOCK_EX)
+    folder = cache / staging.name[1:]
+    os.rename(staging, folder)
+    return folder, held
 
 
-def _remove_dead_scratch_folders(cache: Path) -> None:
-    """Removes the scratch folders of this host's processes that are gone (killed before their cleanup)."""
-    prefix = _scratch_prefix()
-    for folder in cache.glob(f"{glob.escape(prefix)}*"):
-        pid = folder.name[len(prefix):].split("-")[0]
-        if pid.isdigit() and not _process_alive(int(pid)):
+def _remove_unheld_scratch_folders(cache: Path) -> None:
+    """Removes the scratch folders whose process is gone (killed before its cleanup)."""
+    for folder in cache.glob(f"{SCRATCH_PREFIX}*"):
+        try:
+            held = os.open(folder / SCRATCH_HELD, os.O_RDWR)
+        except OSError:  # being removed by its process or another sweep, or not one of ours
+            continue
+        try:
+            fcntl.flock(held, fcntl.LOCK_EX | fcntl.LOCK_NB)
             shutil.rmtree(folder, ignore_errors=True)
-
-
-def _process_alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:  # another user's process
-        return True
-    return True
+        except OSError:  # its process is alive (BlockingIOError), or the file system has no locks
+            pass
+        finally:
+            os.close(held)
 
 
 def _validate(frames: dict, fields: dict, features: dict) -> int:
