@@ -77,7 +77,10 @@ def test_cards_parse_and_carry_the_results(published):
     assert {r.metric_type for r in ModelCard.load(mutant / "README.md").data.eval_results} == {"episodes", "oob_rate"}
     for repo in (hub / "datasets" / "marmot").iterdir():
         (rev,) = (repo / "revisions").iterdir()
-        DatasetCard.load(rev / "README.md")
+        card = DatasetCard.load(rev / "README.md")
+        if (rev / "meta" / "info.json").is_file():  # a recording's card shows its info.json, as lerobot's does
+            shown = card.text.split("```json\n")[1].split("\n```")[0]
+            assert json.loads(shown) == json.loads((rev / "meta" / "info.json").read_text())
     (results,) = (hub / "datasets" / "marmot" / f"{run.name}-results" / "revisions").iterdir()
     assert "## Leaderboard" in (results / "README.md").read_text() and (results / "metrics.json").is_file()
 

@@ -9,7 +9,7 @@ from pathlib import Path
 
 from huggingface_hub import DatasetCard, EvalResult, ModelCard
 
-from marmot_hub.datasets import read_episodes
+from marmot_hub.datasets import check_dataset, read_episodes
 
 TAGS = ["marmot", "runtime-monitoring", "autonomous-driving"]
 RESULT_METRICS = ("tpr", "fpr", "precision", "f1", "auc_roc", "auc_prc")
@@ -17,15 +17,16 @@ RESULT_METRICS = ("tpr", "fpr", "precision", "f1", "auc_roc", "auc_prc")
 
 def dataset_description(root: Path) -> str:
     """What a recording holds and how it was made: groups, circuits, anomalies, outcomes, seeds."""
-    episodes = read_episodes(root)
-    info = json.loads((Path(root) / "meta" / "info.json").read_text())
-    height, width = info["features"]["observation.images.front"]["shape"][:2]
-    actions = ", ".join(info["features"]["action"]["names"])
+    from lerobot.datasets.io_utils import load_info
+
+    episodes, info = read_episodes(root), load_info(Path(root))
+    height, width = info.features["observation.images.front"]["shape"][:2]
+    actions = ", ".join(info.features["action"]["names"])
     count = lambda key: ", ".join(f"`{k}` {n}" for k, n in sorted(Counter(str(e.get(key)) for e in episodes).items()))  # noqa: E731
     drivers = sorted({e.get("driver", "?") for e in episodes})
     return "\n".join([
         f"A MarMot benchmark recording: {len(episodes)} closed-loop driving episodes (case study {count('case_study')}) "
-        f"at {info['fps']} FPS, frames as lossless PNG (`observation.images.front`, {height}x{width} RGB), the driver's "
+        f"at {info.fps} FPS, frames as lossless PNG (`observation.images.front`, {height}x{width} RGB), the driver's "
         f"command (`action`: {actions}), the ground-truth track state, and per-frame `anomaly` / `oob` flags.", "",
         f"- Groups: {count('group')}", f"- Circuits: {count('circuit')}", f"- Anomalies: {count('anomaly')}",
         f"- Misbehaved (left the road, from the closed loop): {count('misbehaved')}",
@@ -38,12 +39,13 @@ def dataset_description(root: Path) -> str:
 
 
 def dataset_card(root: Path, repo_id: str) -> DatasetCard:
-    """lerobot's own dataset card (the one its push_to_hub writes), extended by our annotations."""
+    """lerobot's own dataset card (the one its push_to_hub writes), extended by our annotations.
+    Only the metadata is read: the folder's data table is not opened."""
+    from lerobot.datasets.io_utils import load_info
     from lerobot.datasets.utils import create_lerobot_dataset_card
 
-    from marmot_hub.datasets import load_dataset
-
-    return create_lerobot_dataset_card(tags=TAGS, dataset_info=load_dataset(root).meta.info, license="mit",
+    check_dataset(root)
+    return create_lerobot_dataset_card(tags=TAGS, dataset_info=load_info(Path(root)), license="mit",
                                        repo_id=repo_id, dataset_description=dataset_description(root))
 
 
