@@ -23,7 +23,7 @@ WEIGHTS = "model.safetensors"
 
 
 def bf16_supported() -> bool:
-    """CPUs with bfloat16 matrix units (AMX): training several times faster under autocast."""
+    """CPUs with bfloat16 units (AMX, or AVX-512 BF16), as oneDNN sees them: training 2-3x faster under autocast."""
     return bool(torch.backends.mkldnn.is_available() and torch.ops.mkldnn._is_mkldnn_bf16_supported())
 
 # Frames per forward pass. On CPU a batch of ~32 masks keeps the activations in cache: 3300

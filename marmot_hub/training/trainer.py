@@ -1,7 +1,7 @@
 """One training loop for every model: seeded split, Adam, early stopping, LR reduction on plateau.
 
-Inputs stay uint8 tensors and are converted per batch. On CPUs with bfloat16 matrix units
-(AMX) training and validation run under bf16 autocast, about 3x faster here than fp32.
+Inputs stay uint8 tensors and are converted per batch. On CPUs with bfloat16 units
+(AMX, or AVX-512 BF16) training and validation run under bf16 autocast, 2-3x faster than fp32.
 """
 
 from __future__ import annotations
