@@ -202,8 +202,8 @@ def test_frames_are_fast_pngs_embedded_in_batches_and_lerobot_is_left_as_found(t
 
 def test_writing_and_reading_leave_nothing_in_the_datasets_cache(tmp_path, monkeypatch):
     """`datasets` copies every parquet file lerobot opens into its cache and never removes the copy:
-    writes and reads (in threads too) go through a scratch cache, gone afterwards, and what was
-    read stays readable."""
+    writes and reads (in threads too) go through a scratch cache, gone once what was read is freed;
+    read_frames keeps only the frames."""
     import datasets.config
     from concurrent.futures import ThreadPoolExecutor
 
@@ -211,14 +211,65 @@ def test_writing_and_reading_leave_nothing_in_the_datasets_cache(tmp_path, monke
     monkeypatch.setattr(datasets.config, "HF_DATASETS_CACHE", cache)
     write(tmp_path / "ds", [1])
     write(tmp_path / "ds", [2], resume=True)
+    frames = read_frames(tmp_path / "ds")
+    assert not list(cache.iterdir())
     with ThreadPoolExecutor(2) as pool:
         opened = list(pool.map(lambda _: load_dataset(tmp_path / "ds"), range(3)))
-    frames = read_frames(tmp_path / "ds")
-    assert not list(cache.iterdir()) and datasets.config.HF_DATASETS_CACHE == cache
-    assert not list(tmp_path.glob("**/*.arrow"))
+    assert datasets.config.HF_DATASETS_CACHE == cache
     for ds in opened:
         assert_matches(ds, [make_frames(1), make_frames(2)])
+    del opened, ds
+    assert not list(cache.iterdir()) and not list(tmp_path.glob("**/*.arrow"))
     np.testing.assert_array_equal(frames["image"], np.concatenate([make_frames(1)["image"], make_frames(2)["image"]]))
+
+
+def first_action(dataset):
+    return dataset[0]["action"].numpy()
+
+
+def test_a_loaded_dataset_pickles_to_a_spawned_process_and_leaves_nothing_once_freed(tmp_path, monkeypatch):
+    """A DataLoader's spawned workers get the dataset pickled and reopen its tables by file name:
+    the scratch cache keeps those files while the dataset lives, and removes them once it is freed."""
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    import datasets.config
+
+    cache = tmp_path / "hf-cache"
+    monkeypatch.setattr(datasets.config, "HF_DATASETS_CACHE", cache)
+    write(tmp_path / "ds", [1, 2])
+    dataset, again = load_dataset(tmp_path / "ds"), load_dataset(tmp_path / "ds")
+    assert dataset.hf_dataset.cache_files == again.hf_dataset.cache_files  # `datasets` reuses its copy
+    with ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn")) as pool:  # a worker that cannot unpickle breaks the pool
+        assert np.array_equal(pool.submit(first_action, dataset).result(timeout=300), make_frames(1)["action"][0])
+    del dataset
+    assert np.array_equal(first_action_of_a_pickled_copy(again), make_frames(1)["action"][0])  # the copy both share stays
+    del again
+    assert list(cache.iterdir()) == []
+
+
+def test_a_dataset_freed_inside_the_scratch_lock_is_seen_to_after_it(tmp_path, monkeypatch):
+    """A garbage collection while the scratch state is held can free a dataset: its finalizer must
+    not wait for that lock (this thread holds it), and the dataset's copies go when it is let go."""
+    import datasets.config
+
+    from marmot_hub.datasets import recording
+
+    cache = tmp_path / "hf-cache"
+    monkeypatch.setattr(datasets.config, "HF_DATASETS_CACHE", cache)
+    write(tmp_path / "ds", [1])
+    dataset = load_dataset(tmp_path / "ds")
+    with recording._scratch_state():
+        del dataset
+        assert list(cache.glob("*/parquet/*"))
+    assert list(cache.iterdir()) == []
+
+
+def first_action_of_a_pickled_copy(dataset):
+    """first_action of a pickled copy, unpickled in this process."""
+    import pickle
+
+    return first_action(pickle.loads(pickle.dumps(dataset)))
 
 
 HOLD_SCRATCH = """

@@ -8,6 +8,7 @@ a copy of lerobot's rewritten metadata as of that commit. A resume rolls a dead 
 """
 from __future__ import annotations
 
+import collections
 import contextlib
 import fcntl
 import hashlib
@@ -17,6 +18,7 @@ import re
 import shutil
 import tempfile
 import threading
+import weakref
 from pathlib import Path
 
 import numpy as np
@@ -166,11 +168,13 @@ def check_dataset(path: Path) -> dict:
 def load_dataset(path: Path):
     """The folder as a LeRobotDataset, after check_dataset. A folder a crash left half-written is
     refused, as lerobot would try to download it from the Hub instead. Its tables are opened
-    here, through a scratch cache (`_scratch_datasets_cache`)."""
+    here, through a scratch cache (`_scratch_datasets_cache`) that keeps their files while the
+    dataset lives."""
     doc = check_dataset(path)
-    with _scratch_datasets_cache():
+    with _scratch_datasets_cache() as scratch:
         dataset = _lerobot()(doc["repo_id"], root=Path(path), video_backend="pyav")
         dataset.hf_dataset  # noqa: B018 - lerobot opens the data table on first use
+        scratch.keep_until_freed(dataset)
     return dataset
 
 
@@ -351,14 +355,10 @@ def _lerobot_tamed(digest: str):
                 datasets.utils.enable_progress_bars()
 
 
-_scratch_lock, _scratch = threading.Lock(), {"users": 0, "saved": None, "folder": None, "held": None}
-SCRATCH_PREFIX, SCRATCH_HELD = "marmot-scratch-", "held"
-
-
 @contextlib.contextmanager
 def _scratch_datasets_cache():
     """Points `datasets`' cache at a scratch folder inside it (the cache's disk: /tmp may be memory)
-    while lerobot opens or writes a folder, and removes it when the process's last user is done.
+    while lerobot opens or writes a folder, and removes it once its last holder is done.
     `datasets` converts every parquet file it opens into an Arrow copy in its cache, under a new
     name for every folder and every change, and never removes one: in ~/.cache/huggingface/datasets
     they filled the disk (59 GB in a day of benchmarks and tests). The tables stay readable: they
@@ -366,23 +366,89 @@ def _scratch_datasets_cache():
     cannot remove its folder: the next one to open a scratch folder there does."""
     import datasets.config
 
-    with _scratch_lock:
+    with _scratch_state():
         if not _scratch["users"]:
-            _scratch["saved"] = datasets.config.HF_DATASETS_CACHE
-            Path(_scratch["saved"]).mkdir(parents=True, exist_ok=True)
-            _remove_unheld_scratch_folders(Path(_scratch["saved"]))
-            _scratch["folder"], _scratch["held"] = _new_held_folder(Path(_scratch["saved"]))
-            datasets.config.HF_DATASETS_CACHE = _scratch["folder"]
+            cache = Path(datasets.config.HF_DATASETS_CACHE)
+            active = _scratch["active"]
+            if active is None or not active.holders or active.path.parent != cache:
+                _scratch["active"] = _ScratchFolder(cache)
+            _scratch["saved"], datasets.config.HF_DATASETS_CACHE = datasets.config.HF_DATASETS_CACHE, _scratch["active"].path
         _scratch["users"] += 1
+        folder = _scratch["active"]
+        folder.holders += 1
     try:
-        yield
+        yield folder
     finally:
-        with _scratch_lock:
+        with _scratch_state():
             _scratch["users"] -= 1
             if not _scratch["users"]:
                 datasets.config.HF_DATASETS_CACHE = _scratch["saved"]
-                shutil.rmtree(_scratch["folder"], ignore_errors=True)
-                os.close(_scratch["held"])
+            folder.release()
+
+
+class _ScratchFolder:
+    """A scratch folder in a cache, held by this process, and what holds it: the open
+    `_scratch_datasets_cache` blocks and the live datasets whose Arrow copies are in it."""
+
+    def __init__(self, cache: Path):
+        cache.mkdir(parents=True, exist_ok=True)
+        _remove_unheld_scratch_folders(cache)
+        self.path, self.held = _new_held_folder(cache)
+        self.holders, self.tables = 0, collections.Counter()
+
+    def release(self) -> None:
+        """One holder less (in _scratch_state); the last one removes the folder."""
+        self.holders -= 1
+        if not self.holders:
+            shutil.rmtree(self.path, ignore_errors=True)
+            os.close(self.held)
+
+    def keep_until_freed(self, dataset) -> None:
+        """A dataset's Arrow copies stay as long as the dataset lives, so that it can be pickled, e.g.
+        to a DataLoader's spawned workers, which reopen its tables by file name; they go when it is
+        freed (or at exit). Copies that several live datasets share stay for the last of them."""
+        tables = sorted({Path(f["filename"]).parent for table in (dataset.hf_dataset, dataset.meta.episodes)
+                         if table is not None for f in table.cache_files})
+        with _scratch_state():
+            self.tables.update(tables)
+            self.holders += 1
+        weakref.finalize(dataset, self._freed, tables, os.getpid())
+
+    def _freed(self, tables: list[Path], owner: int) -> None:
+        """A finalizer, which may run inside _scratch_state (a garbage collection there): it leaves
+        the work to whoever holds the state, or does it where nobody does."""
+        if os.getpid() != owner:  # a forked child freeing its copy: the files are its parent's
+            return
+        _scratch["freed"].append((self, tables))
+        if _scratch_lock.acquire(blocking=False):
+            try:
+                _free_tables()
+            finally:
+                _scratch_lock.release()
+
+
+def _free_tables() -> None:
+    """Removes the Arrow copies of the datasets freed, unless a live one shares them (in _scratch_state)."""
+    while _scratch["freed"]:
+        folder, tables = _scratch["freed"].pop()
+        folder.tables.subtract(tables)
+        for table in tables:
+            if folder.tables[table] <= 0:
+                del folder.tables[table]
+                shutil.rmtree(table, ignore_errors=True)
+        folder.release()
+
+
+@contextlib.contextmanager
+def _scratch_state():
+    """The scratch folders' state, for this thread alone; datasets freed meanwhile are seen to on leaving."""
+    with _scratch_lock:
+        yield
+        _free_tables()
+
+
+_scratch_lock, _scratch = threading.Lock(), {"users": 0, "saved": None, "active": None, "freed": []}
+SCRATCH_PREFIX, SCRATCH_HELD = "marmot-scratch-", "held"
 
 
 def _new_held_folder(cache: Path) -> tuple[Path, int]:
