@@ -242,8 +242,8 @@ def test_a_loaded_dataset_pickles_to_a_spawned_process_and_leaves_nothing_once_f
     assert dataset.hf_dataset.cache_files == again.hf_dataset.cache_files  # `datasets` reuses its copy
     with ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn")) as pool:  # a worker that cannot unpickle breaks the pool
         assert np.array_equal(pool.submit(first_action, dataset).result(timeout=300), make_frames(1)["action"][0])
-    del dataset
-    assert np.array_equal(first_action_of_a_pickled_copy(again), make_frames(1)["action"][0])  # the copy both share stays
+        del dataset
+        assert np.array_equal(pool.submit(first_action, again).result(timeout=300), make_frames(1)["action"][0])  # the copy both share stays
     del again
     assert list(cache.iterdir()) == []
 
@@ -263,13 +263,6 @@ def test_a_dataset_freed_inside_the_scratch_lock_is_seen_to_after_it(tmp_path, m
         del dataset
         assert list(cache.glob("*/parquet/*"))
     assert list(cache.iterdir()) == []
-
-
-def first_action_of_a_pickled_copy(dataset):
-    """first_action of a pickled copy, unpickled in this process."""
-    import pickle
-
-    return first_action(pickle.loads(pickle.dumps(dataset)))
 
 
 HOLD_SCRATCH = """
