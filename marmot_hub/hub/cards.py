@@ -15,11 +15,10 @@ TAGS = ["marmot", "runtime-monitoring", "autonomous-driving"]
 RESULT_METRICS = ("tpr", "fpr", "precision", "f1", "auc_roc", "auc_prc")
 
 
-def dataset_description(root: Path) -> str:
-    """What a recording holds and how it was made: groups, circuits, anomalies, outcomes, seeds."""
-    from lerobot.datasets.io_utils import load_info
-
-    episodes, info = read_episodes(root), load_info(Path(root))
+def dataset_description(root: Path, info) -> str:
+    """What a recording holds and how it was made: groups, circuits, anomalies, outcomes, seeds
+    (info: its lerobot DatasetInfo)."""
+    episodes = read_episodes(root)
     height, width = info.features["observation.images.front"]["shape"][:2]
     actions = ", ".join(info.features["action"]["names"])
     count = lambda key: ", ".join(f"`{k}` {n}" for k, n in sorted(Counter(str(e.get(key)) for e in episodes).items()))  # noqa: E731
@@ -45,8 +44,9 @@ def dataset_card(root: Path, repo_id: str) -> DatasetCard:
     from lerobot.datasets.utils import create_lerobot_dataset_card
 
     check_dataset(root)
-    return create_lerobot_dataset_card(tags=TAGS, dataset_info=load_info(Path(root)), license="mit",
-                                       repo_id=repo_id, dataset_description=dataset_description(root))
+    info = load_info(Path(root))
+    return create_lerobot_dataset_card(tags=TAGS, dataset_info=info, license="mit",
+                                       repo_id=repo_id, dataset_description=dataset_description(root, info))
 
 
 def driving_results(metrics: dict, dataset_prefix: str) -> list[EvalResult]:
