@@ -200,15 +200,22 @@ def test_frames_are_fast_pngs_embedded_in_batches_and_lerobot_is_left_as_found(t
     np.testing.assert_array_equal(read_frames(tmp_path / "ds")["image"], frames["image"])
 
 
-def test_writing_and_reading_leave_nothing_in_the_datasets_cache(tmp_path, monkeypatch):
+@pytest.fixture
+def cache(tmp_path, monkeypatch):
+    """`datasets`' cache in this test's folder, to see what a write or read leaves there."""
+    import datasets.config
+
+    monkeypatch.setattr(datasets.config, "HF_DATASETS_CACHE", tmp_path / "hf-cache")
+    return tmp_path / "hf-cache"
+
+
+def test_writing_and_reading_leave_nothing_in_the_datasets_cache(tmp_path, cache):
     """`datasets` copies every parquet file lerobot opens into its cache and never removes the copy:
     writes and reads (in threads too) go through a scratch cache, gone once what was read is freed;
     read_frames keeps only the frames."""
     import datasets.config
     from concurrent.futures import ThreadPoolExecutor
 
-    cache = tmp_path / "hf-cache"
-    monkeypatch.setattr(datasets.config, "HF_DATASETS_CACHE", cache)
     write(tmp_path / "ds", [1])
     write(tmp_path / "ds", [2], resume=True)
     frames = read_frames(tmp_path / "ds")
@@ -227,16 +234,12 @@ def first_action(dataset):
     return dataset[0]["action"].numpy()
 
 
-def test_a_loaded_dataset_pickles_to_a_spawned_process_and_leaves_nothing_once_freed(tmp_path, monkeypatch):
+def test_a_loaded_dataset_pickles_to_a_spawned_process_and_leaves_nothing_once_freed(tmp_path, cache):
     """A DataLoader's spawned workers get the dataset pickled and reopen its tables by file name:
     the scratch cache keeps those files while the dataset lives, and removes them once it is freed."""
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor
 
-    import datasets.config
-
-    cache = tmp_path / "hf-cache"
-    monkeypatch.setattr(datasets.config, "HF_DATASETS_CACHE", cache)
     write(tmp_path / "ds", [1, 2])
     dataset, again = load_dataset(tmp_path / "ds"), load_dataset(tmp_path / "ds")
     assert dataset.hf_dataset.cache_files == again.hf_dataset.cache_files  # `datasets` reuses its copy
@@ -248,15 +251,11 @@ def test_a_loaded_dataset_pickles_to_a_spawned_process_and_leaves_nothing_once_f
     assert list(cache.iterdir()) == []
 
 
-def test_a_dataset_freed_inside_the_scratch_lock_is_seen_to_after_it(tmp_path, monkeypatch):
+def test_a_dataset_freed_inside_the_scratch_lock_is_seen_to_after_it(tmp_path, cache):
     """A garbage collection while the scratch state is held can free a dataset: its finalizer must
     not wait for that lock (this thread holds it), and the dataset's copies go when it is let go."""
-    import datasets.config
-
     from marmot_hub.datasets import recording
 
-    cache = tmp_path / "hf-cache"
-    monkeypatch.setattr(datasets.config, "HF_DATASETS_CACHE", cache)
     write(tmp_path / "ds", [1])
     dataset = load_dataset(tmp_path / "ds")
     with recording._scratch_state():
@@ -275,14 +274,10 @@ with _scratch_datasets_cache():
 """
 
 
-def test_a_killed_process_scratch_folder_is_removed_by_the_next_one(tmp_path, monkeypatch):
+def test_a_killed_process_scratch_folder_is_removed_by_the_next_one(tmp_path, cache):
     """A process killed inside a read or write leaves its scratch folder: the next process that opens
     one in that cache removes it, and leaves those of live processes alone. A folder's process is
     alive while it holds the folder's lock, wherever it runs, whatever its pid."""
-    import datasets.config
-
-    cache = tmp_path / "hf-cache"
-    monkeypatch.setattr(datasets.config, "HF_DATASETS_CACHE", cache)
     env = {**os.environ, "HF_DATASETS_CACHE": str(cache)}
     killed, live = (subprocess.Popen([sys.executable, "-c", HOLD_SCRATCH], stdout=subprocess.PIPE, text=True, env=env)
                     for _ in range(2))
